@@ -1,0 +1,1 @@
+//! The knitd service: design inbox, job store, workers, output spool, control API.

@@ -1,0 +1,3 @@
+//! Design bundles: `design.toml` and the files it names; loading and validation.
+
+pub mod material;

@@ -1,0 +1,1 @@
+//! knitout output for V-bed machines.

@@ -1,0 +1,1 @@
+//! Shima Seiki DAT (KnitPaint) writer and reader.

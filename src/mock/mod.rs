@@ -1,0 +1,1 @@
+//! The mock machine: the firmware side of the AYAB protocol on a pseudo-terminal.

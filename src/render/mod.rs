@@ -1,0 +1,1 @@
+//! Pictures: knitting map, stitch mesh, material maps (PNG).

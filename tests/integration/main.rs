@@ -1,0 +1,11 @@
+//! The one integration-test binary (ripgrep style): each area has a module, all share `util`.
+
+#[macro_use]
+mod util;
+
+mod daemon;
+mod design;
+mod hil;
+mod machine;
+mod pipeline;
+mod tiling;
