@@ -5,6 +5,12 @@
 
 use nalgebra::Vector3;
 
+pub mod error;
+pub mod shapes;
+
+pub use error::MeshError;
+pub use shapes::Shape;
+
 /// A triangle mesh with optional face groups (OBJ `g`/`o` names, used by material regions).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TriMesh {
