@@ -7,9 +7,11 @@ use nalgebra::Vector3;
 
 pub mod error;
 pub mod shapes;
+pub mod topology;
 
 pub use error::MeshError;
 pub use shapes::Shape;
+pub use topology::{check_topology, Adjacency, TopologyReport};
 
 /// A triangle mesh with optional face groups (OBJ `g`/`o` names, used by material regions).
 #[derive(Debug, Clone, PartialEq, Default)]
