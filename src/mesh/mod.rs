@@ -11,7 +11,7 @@ pub mod topology;
 
 pub use error::MeshError;
 pub use shapes::Shape;
-pub use topology::{check_topology, Adjacency, TopologyReport};
+pub use topology::{check_topology, Adjacency, TopologyReport, NO_FACE};
 
 /// A triangle mesh with optional face groups (OBJ `g`/`o` names, used by material regions).
 #[derive(Debug, Clone, PartialEq, Default)]

@@ -57,10 +57,7 @@ impl Adjacency {
                     a,
                     b,
                     faces: j - i,
-                    first_faces: half[i..j.min(i + 4)]
-                        .iter()
-                        .map(|h| h.2 as usize)
-                        .collect(),
+                    first_faces: half[i..j.min(i + 4)].iter().map(|h| h.2 as usize).collect(),
                 });
             }
             let e = edges.len() as u32;
