@@ -5,10 +5,12 @@
 
 use nalgebra::Vector3;
 
+pub mod cut;
 pub mod error;
 pub mod shapes;
 pub mod topology;
 
+pub use cut::{cut_along_path, CutMesh};
 pub use error::MeshError;
 pub use shapes::Shape;
 pub use topology::{check_topology, Adjacency, TopologyReport, NO_FACE};
