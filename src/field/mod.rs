@@ -7,10 +7,13 @@ pub mod error;
 pub mod fan;
 pub mod frames;
 pub mod geodesic;
+pub mod isocurves;
+pub mod prepare;
 pub mod source;
 
 pub use error::FieldError;
 pub use frames::{triangle_frames, Frame};
+pub use prepare::{prepare_field, CutReport, PreparedField};
 pub use source::{FieldSource, ResolvedSource};
 
 use crate::mesh::{Adjacency, TriMesh};

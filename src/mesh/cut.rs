@@ -25,7 +25,10 @@ pub fn cut_along_path(
 ) -> Result<CutMesh, MeshError> {
     let invalid = |reason: String| Err(MeshError::InvalidCutPath { reason });
     if path.len() < 2 {
-        return invalid(format!("the path has {} vertices, at least 2 needed", path.len()));
+        return invalid(format!(
+            "the path has {} vertices, at least 2 needed",
+            path.len()
+        ));
     }
     let n = mesh.vertex_count();
     let mut on_path = vec![false; n];
@@ -50,7 +53,12 @@ pub fn cut_along_path(
     for pair in path.windows(2) {
         match adjacency.edge_index(pair[0], pair[1]) {
             Some(e) => path_edges.push(e),
-            None => return invalid(format!("vertices {} and {} share no edge", pair[0], pair[1])),
+            None => {
+                return invalid(format!(
+                    "vertices {} and {} share no edge",
+                    pair[0], pair[1]
+                ))
+            }
         }
     }
     let path_edge_of = path_edges.clone();
@@ -141,12 +149,19 @@ mod tests {
             path.push(next);
         }
         let cut = cut_along_path(&mesh, &adj, &path).expect("valid path");
-        assert_eq!(cut.mesh.vertex_count(), mesh.vertex_count() + path.len() - 1);
+        assert_eq!(
+            cut.mesh.vertex_count(),
+            mesh.vertex_count() + path.len() - 1
+        );
         let report = check_topology(&cut.mesh).expect("still clean");
         assert!(report.is_disk(), "{report:?}");
         let adj2 = Adjacency::new(&cut.mesh).expect("manifold");
         // Every path vertex is now on the boundary, and so are its copies.
-        for v in path.iter().copied().chain(mesh.vertex_count() as u32..cut.mesh.vertex_count() as u32) {
+        for v in path
+            .iter()
+            .copied()
+            .chain(mesh.vertex_count() as u32..cut.mesh.vertex_count() as u32)
+        {
             assert!(adj2.is_boundary_vertex(v), "vertex {v}");
         }
         assert_eq!(cut.origin[mesh.vertex_count()], path[1]);
