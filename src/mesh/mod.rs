@@ -7,11 +7,15 @@ use nalgebra::Vector3;
 
 pub mod cut;
 pub mod error;
+pub mod obj;
+pub mod ply;
 pub mod shapes;
 pub mod topology;
 
 pub use cut::{cut_along_path, CutMesh};
 pub use error::MeshError;
+pub use obj::{format_obj, parse_obj, read_obj, write_obj};
+pub use ply::{format_ply_with_distance, write_ply_with_distance};
 pub use shapes::Shape;
 pub use topology::{check_topology, Adjacency, TopologyReport, NO_FACE};
 
