@@ -7,6 +7,7 @@ use super::paths::resolve_in_bundle;
 use crate::mesh::shapes::Shape;
 use crate::mesh::{obj, topology, TriMesh};
 
+
 /// Builds and checks the garment named by the `[garment]` table.
 pub(super) fn build(design_toml: &Path, dir: &Path, table: &toml::Table) -> Result<TriMesh, DesignError> {
     let mesh = match table.get("mesh") {
@@ -21,7 +22,7 @@ pub(super) fn build(design_toml: &Path, dir: &Path, table: &toml::Table) -> Resu
             let path = resolve_in_bundle(design_toml, dir, "garment.mesh", file)?;
             let text = std::fs::read_to_string(&path)
                 .map_err(|source| DesignError::Unreadable { path: path.clone(), source })?;
-            obj::read_obj(&text).map_err(|source| mesh_error(&path, source))?
+            obj::parse_obj(&text, file).map_err(|source| mesh_error(&path, source))?
         }
         None => {
             let shape: Shape = table.clone().try_into().map_err(|e: toml::de::Error| {
@@ -31,7 +32,7 @@ pub(super) fn build(design_toml: &Path, dir: &Path, table: &toml::Table) -> Resu
             shape.build().map_err(|source| mesh_error(design_toml, source))?
         }
     };
-    let topo = topology::check(&mesh).map_err(|source| mesh_error(design_toml, source))?;
+    let topo = topology::check_topology(&mesh).map_err(|source| mesh_error(design_toml, source))?;
     if !topo.is_disk() {
         return Err(DesignError::NotADisk {
             path: design_toml.to_path_buf(),

@@ -62,11 +62,11 @@ pub(super) fn source_on_surface(path: &Path, mesh: &TriMesh, source: &FieldSourc
             }
         }
         FieldSource::Plane { point, normal } => {
-            let n = Vector3::from(*normal);
+            let n = *normal;
             if !(n.norm() > 1e-12) {
                 return Err(off("the plane's normal is zero".into()));
             }
-            let p = Vector3::from(*point);
+            let p = *point;
             let n = n.normalize();
             let (lo, hi) = mesh.positions.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
                 let d = (x - p).dot(&n);
@@ -79,7 +79,7 @@ pub(super) fn source_on_surface(path: &Path, mesh: &TriMesh, source: &FieldSourc
             }
         }
         FieldSource::Point(point) => {
-            let p = Vector3::from(*point);
+            let p = *point;
             let nearest = mesh.positions.iter().map(|x| (x - p).norm()).fold(f64::INFINITY, f64::min);
             let tolerance = 0.05 * extent(mesh);
             if nearest > tolerance {
