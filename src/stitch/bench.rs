@@ -1,0 +1,1 @@
+//! `knitd bench pipeline`.
