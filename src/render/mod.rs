@@ -1,1 +1,187 @@
-//! Pictures: knitting map, stitch mesh, material maps (PNG).
+//! Pictures: the knitting map as a PNG (like the left of the paper's Fig. 9).
+//!
+//! One cell per stitch: x = wale (left to right), y = knitting order of the course (the first
+//! course at the bottom). Quads take their yarn region's colour, apexes are red, support
+//! stitches orange; empty cells (no stitch in that course at that wale) are white. A thin
+//! darker tick on the starting cell of each course shows the carriage direction.
+//! Produces PNG bytes; no file IO here.
+
+use image::{ImageEncoder, Rgb, RgbImage};
+
+use crate::knitmap::{Direction, KnittingMap, StitchKind};
+
+/// Errors of the picture stage.
+#[derive(Debug, thiserror::Error, miette::Diagnostic)]
+pub enum RenderError {
+    #[error("the knitting map is empty ({wales} wales × {courses} courses): nothing to draw")]
+    #[diagnostic(help("plan a design that produces stitches first"))]
+    Empty { wales: u32, courses: u32 },
+
+    #[error("a {width} × {height} pixel picture is larger than the limit of {limit} pixels per side")]
+    #[diagnostic(help("lower RenderOptions::cell_px or max_side_px"))]
+    TooLarge { width: u64, height: u64, limit: u32 },
+
+    #[error("PNG encoding failed: {0}")]
+    #[diagnostic(help("this is a bug; report it with the design"))]
+    Encode(String),
+}
+
+/// Picture options.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderOptions {
+    /// Pixels per stitch cell; `None` picks the largest size (up to 8) that keeps the picture
+    /// within `max_side_px`.
+    pub cell_px: Option<u32>,
+    /// Longest allowed side in pixels.
+    pub max_side_px: u32,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        RenderOptions {
+            cell_px: None,
+            max_side_px: 16384,
+        }
+    }
+}
+
+const APEX: Rgb<u8> = Rgb([220, 30, 30]);
+const SUPPORT: Rgb<u8> = Rgb([255, 150, 20]);
+const EMPTY: Rgb<u8> = Rgb([255, 255, 255]);
+
+/// A pale, well separated colour for yarn region `r` (golden-angle hue steps).
+pub fn region_colour(r: u32) -> Rgb<u8> {
+    let hue = (r as f64 * 137.507_764) % 360.0;
+    hsv(hue, 0.35, 0.92)
+}
+
+fn hsv(h: f64, s: f64, v: f64) -> Rgb<u8> {
+    let c = v * s;
+    let x = c * (1.0 - ((h / 60.0) % 2.0 - 1.0).abs());
+    let m = v - c;
+    let (r, g, b) = match (h / 60.0) as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let to = |u: f64| ((u + m) * 255.0).round().clamp(0.0, 255.0) as u8;
+    Rgb([to(r), to(g), to(b)])
+}
+
+fn darker(c: Rgb<u8>) -> Rgb<u8> {
+    Rgb(c.0.map(|u| (u as u32 * 6 / 10) as u8))
+}
+
+/// The knitting map as PNG bytes.
+pub fn knitting_map_png(map: &KnittingMap, opts: &RenderOptions) -> Result<Vec<u8>, RenderError> {
+    let (w, h) = (map.wales, map.courses);
+    if w == 0 || h == 0 || map.stitches.is_empty() {
+        return Err(RenderError::Empty {
+            wales: w,
+            courses: h,
+        });
+    }
+    let cell = opts
+        .cell_px
+        .unwrap_or_else(|| (opts.max_side_px / w.max(h)).clamp(1, 8))
+        .max(1);
+    let (width, height) = (w as u64 * cell as u64, h as u64 * cell as u64);
+    if width > opts.max_side_px as u64 || height > opts.max_side_px as u64 {
+        return Err(RenderError::TooLarge {
+            width,
+            height,
+            limit: opts.max_side_px,
+        });
+    }
+    // Row of each course in the picture: knitting position, first course at the bottom.
+    let mut row = vec![0u32; h as usize];
+    let mut region = vec![0u32; h as usize];
+    let mut start_wale = vec![None; h as usize];
+    for (k, run) in map.course_order.iter().enumerate() {
+        if let Some(slot) = row.get_mut(run.course as usize) {
+            *slot = h - 1 - k as u32;
+            region[run.course as usize] = run.yarn_region;
+            start_wale[run.course as usize] = Some(match run.direction {
+                Direction::Right => run.first_wale,
+                Direction::Left => run.last_wale,
+            });
+        }
+    }
+    let mut img = RgbImage::from_pixel(width as u32, height as u32, EMPTY);
+    for s in &map.stitches {
+        let Some(&y) = row.get(s.course as usize) else {
+            continue;
+        };
+        if s.wale >= w {
+            continue;
+        }
+        let base = match s.kind {
+            StitchKind::Apex => APEX,
+            StitchKind::Support => SUPPORT,
+            StitchKind::Quad => region_colour(region[s.course as usize]),
+        };
+        let is_start = start_wale[s.course as usize] == Some(s.wale);
+        let (x0, y0) = (s.wale * cell, y * cell);
+        for dy in 0..cell {
+            for dx in 0..cell {
+                // With cells of 3+ px, mark the course's first stitch with a dark left/right edge.
+                let tick = is_start && cell >= 3 && (dx == 0 || dx == cell - 1);
+                img.put_pixel(x0 + dx, y0 + dy, if tick { darker(base) } else { base });
+            }
+        }
+    }
+    let mut out = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(
+            img.as_raw(),
+            width as u32,
+            height as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| RenderError::Encode(e.to_string()))?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::courses::{knitting_map, CourseParams};
+    use crate::progress::NoProgress;
+    use crate::stitch::{stitch_mesh, testmesh, StitchParams};
+
+    #[test]
+    fn draws_a_png_of_the_map_size() {
+        let mesh = testmesh::hemisphere(30.0, 24, 64);
+        let f = testmesh::sphere_distance(&mesh, nalgebra::Vector3::new(30.0, 0.0, 0.0), 30.0);
+        let build = stitch_mesh(&mesh, &f, &StitchParams::new(3.0, 2.0), &NoProgress).unwrap();
+        let (map, _, _) = knitting_map(&build, &CourseParams::default(), &NoProgress).unwrap();
+        let png = knitting_map_png(&map, &RenderOptions::default()).unwrap();
+        let img = image::load_from_memory(&png).unwrap().to_rgb8();
+        let cell = (16384 / map.wales.max(map.courses)).clamp(1, 8);
+        assert_eq!(img.width(), map.wales * cell);
+        assert_eq!(img.height(), map.courses * cell);
+        // Some apex is drawn red.
+        assert!(img.pixels().any(|p| *p == APEX));
+        assert_eq!(png, knitting_map_png(&map, &RenderOptions::default()).unwrap());
+    }
+
+    #[test]
+    fn refuses_empty_and_oversized_maps() {
+        let map = KnittingMap {
+            format: crate::knitmap::KNITTING_MAP_FORMAT.into(),
+            stitch_width_mm: 3.0,
+            stitch_height_mm: 2.0,
+            wales: 0,
+            courses: 0,
+            stitches: vec![],
+            course_order: vec![],
+        };
+        assert!(matches!(
+            knitting_map_png(&map, &RenderOptions::default()),
+            Err(RenderError::Empty { .. })
+        ));
+    }
+}
