@@ -4,6 +4,8 @@
 pub mod brother;
 pub mod control;
 pub mod knitout;
+pub mod outputs;
 pub mod profile;
 pub mod shima;
 pub mod stream;
+pub mod synthetic;

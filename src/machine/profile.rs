@@ -1,6 +1,12 @@
 //! Machine profiles (`config/machines.toml`): what a back-end needs to know about a machine.
+//!
+//! The bundled catalogue is compiled in ([`builtin`], [`MachineCatalog::bundled`]), so planning
+//! needs no file; a site may keep its own copy and load it with [`MachineCatalog::from_toml`].
 
 use serde::{Deserialize, Serialize};
+
+/// The bundled `config/machines.toml`.
+pub const BUNDLED_MACHINES_TOML: &str = include_str!("../../config/machines.toml");
 
 /// The family of a machine, which decides the back-end that drives it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -40,4 +46,251 @@ fn default_feeder_a() -> String {
 
 fn default_feeder_b() -> String {
     "soft".to_string()
+}
+
+/// V-bed settings of a profile (`[machine.vbed]`): carriers and knitout header values.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VBedSettings {
+    /// `;;Machine:` header of knitout.
+    pub machine_header: String,
+    /// Needles per inch (`;;Gauge:`).
+    pub gauge: u32,
+    /// Every carrier of the machine (`;;Carriers:`).
+    pub carriers: Vec<u8>,
+    pub firm_carrier: u8,
+    pub soft_carrier: u8,
+    /// Stitch number for knitting (`x-stitch-number`, DAT option bar R6).
+    #[serde(default = "default_stitch_number")]
+    pub stitch_number: u8,
+}
+
+fn default_stitch_number() -> u8 {
+    61
+}
+
+impl Default for VBedSettings {
+    /// The seed paper's Shima SVR093.
+    fn default() -> Self {
+        VBedSettings {
+            machine_header: "SVR093".to_string(),
+            gauge: 14,
+            carriers: (1..=10).collect(),
+            firm_carrier: 3,
+            soft_carrier: 4,
+            stitch_number: default_stitch_number(),
+        }
+    }
+}
+
+/// One `[[machine]]` of `machines.toml`: the profile and the settings only some kinds use.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MachineEntry {
+    #[serde(flatten)]
+    pub profile: MachineProfile,
+    /// Brother carriage that knits the stream (`"K"`).
+    #[serde(default)]
+    pub carriage: Option<String>,
+    #[serde(default)]
+    pub vbed: Option<VBedSettings>,
+}
+
+/// All machine profiles of a `machines.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MachineCatalog {
+    #[serde(rename = "machine")]
+    pub machines: Vec<MachineEntry>,
+}
+
+/// Errors of reading machine profiles.
+#[derive(Debug, thiserror::Error, miette::Diagnostic)]
+pub enum ProfileError {
+    #[error("{file}: {source}")]
+    #[diagnostic(help(
+        "each machine is a [[machine]] table with name, kind, needle_count, gauge_mm and max_float"
+    ))]
+    Toml {
+        file: String,
+        #[source]
+        source: Box<toml::de::Error>,
+    },
+
+    #[error("{file}: cannot read: {source}")]
+    #[diagnostic(help("check the path of the machine profiles file and its permissions"))]
+    Read {
+        file: String,
+        #[source]
+        source: std::io::Error,
+    },
+
+    #[error("{file}: machine `{name}` is defined twice")]
+    #[diagnostic(help("profile names must be unique; rename or remove one of them"))]
+    Duplicate { file: String, name: String },
+
+    #[error("{file}: machine `{name}`: {reason}")]
+    #[diagnostic(help("fix that machine's entry; config/machines.toml documents every field"))]
+    Invalid {
+        file: String,
+        name: String,
+        reason: String,
+    },
+
+    #[error("no machine profile named `{name}` (known: {known})")]
+    #[diagnostic(help("use one of the known names, or add a [[machine]] to machines.toml"))]
+    Unknown { name: String, known: String },
+}
+
+impl MachineCatalog {
+    /// Parses and checks a `machines.toml`; `file` names it in errors.
+    pub fn from_toml(text: &str, file: &str) -> Result<MachineCatalog, ProfileError> {
+        let catalog: MachineCatalog = toml::from_str(text).map_err(|e| ProfileError::Toml {
+            file: file.to_string(),
+            source: Box::new(e),
+        })?;
+        catalog.check(file)?;
+        Ok(catalog)
+    }
+
+    /// Reads a `machines.toml` from disk.
+    pub fn load(path: &std::path::Path) -> Result<MachineCatalog, ProfileError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        MachineCatalog::from_toml(&text, &file)
+    }
+
+    /// The catalogue compiled into knitd.
+    pub fn bundled() -> MachineCatalog {
+        // The bundled file is checked by the unit tests below; failing here is a build defect.
+        MachineCatalog::from_toml(BUNDLED_MACHINES_TOML, "config/machines.toml")
+            .expect("bundled config/machines.toml is valid")
+    }
+
+    /// The entry named `name`.
+    pub fn entry(&self, name: &str) -> Result<&MachineEntry, ProfileError> {
+        self.machines
+            .iter()
+            .find(|m| m.profile.name == name)
+            .ok_or_else(|| ProfileError::Unknown {
+                name: name.to_string(),
+                known: self
+                    .machines
+                    .iter()
+                    .map(|m| m.profile.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })
+    }
+
+    /// The profile named `name`.
+    pub fn profile(&self, name: &str) -> Result<&MachineProfile, ProfileError> {
+        self.entry(name).map(|e| &e.profile)
+    }
+
+    fn check(&self, file: &str) -> Result<(), ProfileError> {
+        let mut names = std::collections::BTreeSet::new();
+        for m in &self.machines {
+            let p = &m.profile;
+            let invalid = |reason: String| ProfileError::Invalid {
+                file: file.to_string(),
+                name: p.name.clone(),
+                reason,
+            };
+            if !names.insert(p.name.as_str()) {
+                return Err(ProfileError::Duplicate {
+                    file: file.to_string(),
+                    name: p.name.clone(),
+                });
+            }
+            if p.needle_count == 0 {
+                return Err(invalid("needle_count must be at least 1".to_string()));
+            }
+            if !(p.gauge_mm.is_finite() && p.gauge_mm > 0.0) {
+                return Err(invalid(format!(
+                    "gauge_mm {} is not a positive length",
+                    p.gauge_mm
+                )));
+            }
+            match p.kind {
+                MachineKind::BrotherSingleBed => {
+                    for (feeder, yarn) in [("feeder_a", &p.feeder_a), ("feeder_b", &p.feeder_b)] {
+                        if yarn != "firm" && yarn != "soft" {
+                            return Err(invalid(format!(
+                                "{feeder} = {yarn:?}, expected \"firm\" or \"soft\""
+                            )));
+                        }
+                    }
+                    if p.feeder_a == p.feeder_b {
+                        return Err(invalid(
+                            "feeder_a and feeder_b hold the same yarn".to_string(),
+                        ));
+                    }
+                }
+                MachineKind::VBed => {
+                    if let Some(v) = &m.vbed {
+                        if v.firm_carrier == v.soft_carrier {
+                            return Err(invalid(
+                                "firm_carrier and soft_carrier are the same".to_string(),
+                            ));
+                        }
+                        for c in [v.firm_carrier, v.soft_carrier] {
+                            if !v.carriers.contains(&c) {
+                                return Err(invalid(format!("carrier {c} is not in carriers")));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The bundled profile named `name` (`"kh868"`, `"kh910"`, …, `"shima-svr093"`).
+pub fn builtin(name: &str) -> Result<MachineProfile, ProfileError> {
+    MachineCatalog::bundled().profile(name).cloned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bundled_catalogue_has_the_documented_machines() {
+        let cat = MachineCatalog::bundled();
+        let kh868 = cat.profile("kh868").unwrap();
+        assert_eq!(kh868.needle_count, 200);
+        assert_eq!(kh868.gauge_mm, 4.5);
+        assert_eq!(kh868.ayab_machine_code, Some(1));
+        assert_eq!(
+            (kh868.feeder_a.as_str(), kh868.feeder_b.as_str()),
+            ("firm", "soft")
+        );
+        for name in ["kh910", "kh930", "kh940", "kh950i", "kh965i", "kh270"] {
+            assert_eq!(
+                cat.profile(name).unwrap().kind,
+                MachineKind::BrotherSingleBed
+            );
+        }
+        assert_eq!(cat.profile("kh270").unwrap().needle_count, 112);
+        let svr = cat.entry("shima-svr093").unwrap();
+        assert_eq!(svr.profile.kind, MachineKind::VBed);
+        assert!(svr.profile.max_float < 12);
+        let v = svr.vbed.as_ref().unwrap();
+        assert_eq!(v.carriers, (1..=10).collect::<Vec<u8>>());
+        assert_eq!(v.gauge, 14);
+    }
+
+    #[test]
+    fn unknown_and_bad_profiles_are_explained() {
+        let err = builtin("kh999").unwrap_err();
+        assert!(err.to_string().contains("kh868"));
+        let bad = "[[machine]]\nname = \"x\"\nkind = \"brother-single-bed\"\nneedle_count = 200\ngauge_mm = 4.5\nmax_float = 5\nfeeder_a = \"soft\"\n";
+        let err = MachineCatalog::from_toml(bad, "m.toml").unwrap_err();
+        assert!(matches!(err, ProfileError::Invalid { .. }), "{err}");
+        let err = MachineCatalog::from_toml("[[machine]]\nname = 3\n", "m.toml").unwrap_err();
+        assert!(err.to_string().starts_with("m.toml"));
+    }
 }

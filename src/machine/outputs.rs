@@ -1,0 +1,1 @@
+//! Writing the machine targets a design asks for.
