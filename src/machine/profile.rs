@@ -63,6 +63,20 @@ pub struct VBedSettings {
     /// Stitch number for knitting (`x-stitch-number`, DAT option bar R6).
     #[serde(default = "default_stitch_number")]
     pub stitch_number: u8,
+    /// `;;Yarn-N:` values (`plies-weight colour`) of the firm and soft yarns.
+    #[serde(default = "default_firm_yarn")]
+    pub firm_yarn: String,
+    #[serde(default = "default_soft_yarn")]
+    pub soft_yarn: String,
+}
+
+// The seed paper's yarns: 40S cotton (firm, light blue) and 75D rubber (soft, white).
+fn default_firm_yarn() -> String {
+    "1-40 lightblue".to_string()
+}
+
+fn default_soft_yarn() -> String {
+    "1-75 white".to_string()
 }
 
 fn default_stitch_number() -> u8 {
@@ -79,6 +93,8 @@ impl Default for VBedSettings {
             firm_carrier: 3,
             soft_carrier: 4,
             stitch_number: default_stitch_number(),
+            firm_yarn: default_firm_yarn(),
+            soft_yarn: default_soft_yarn(),
         }
     }
 }

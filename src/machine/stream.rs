@@ -490,7 +490,7 @@ impl Feeders {
 
 /// The yarn of each stitch of each course, by wale, checked against the map's invariants.
 /// Indexed by course number.
-fn course_yarns(map: &KnittingMap) -> Result<Vec<Vec<Yarn>>, StreamError> {
+pub fn course_yarns(map: &KnittingMap) -> Result<Vec<Vec<Yarn>>, StreamError> {
     if map.course_order.is_empty() {
         return Err(StreamError::EmptyMap);
     }
@@ -853,31 +853,18 @@ impl<'a> Builder<'a> {
         Ok(())
     }
 
-    /// Floats inside a course: runs of needles between two stitches of the same yarn.
     fn check_floats(&self, course: u32, lo: u16, yarns: &[Yarn]) -> Result<(), StreamError> {
-        for yarn in [Yarn::Firm, Yarn::Soft] {
-            let mut last: Option<usize> = None;
-            for (j, &y) in yarns.iter().enumerate() {
-                if y != yarn {
-                    continue;
-                }
-                if let Some(p) = last {
-                    let length = (j - p - 1) as u32;
-                    if length > self.profile.max_float {
-                        return Err(StreamError::FloatTooLong {
-                            machine: self.profile.name.clone(),
-                            course,
-                            yarn: yarn.name().to_string(),
-                            from_needle: lo + p as u16 + 1,
-                            length,
-                            max: self.profile.max_float,
-                        });
-                    }
-                }
-                last = Some(j);
-            }
+        match long_float(yarns, self.profile.max_float) {
+            Some(f) => Err(StreamError::FloatTooLong {
+                machine: self.profile.name.clone(),
+                course,
+                yarn: f.yarn.name().to_string(),
+                from_needle: lo + f.start as u16,
+                length: f.length,
+                max: self.profile.max_float,
+            }),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     fn bind_off(&mut self) {
@@ -903,6 +890,41 @@ impl<'a> Builder<'a> {
         let d = self.last_direction.reversed();
         self.push(None, d, [lo, hi], self.empty_line(), notes);
     }
+}
+
+/// A float: `length` stitches of other yarns between two stitches of `yarn`, the first of
+/// them at index `start` of the course.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Float {
+    pub yarn: Yarn,
+    pub start: usize,
+    pub length: u32,
+}
+
+/// The first float inside a course (yarns in wale order) longer than `max`, if any. Only
+/// floats between two stitches of the same yarn count: before its first stitch and after its
+/// last, a yarn is not laid across the fabric.
+pub fn long_float(yarns: &[Yarn], max: u32) -> Option<Float> {
+    for yarn in [Yarn::Firm, Yarn::Soft] {
+        let mut last: Option<usize> = None;
+        for (j, &y) in yarns.iter().enumerate() {
+            if y != yarn {
+                continue;
+            }
+            if let Some(p) = last {
+                let length = (j - p - 1) as u32;
+                if length > max {
+                    return Some(Float {
+                        yarn,
+                        start: p + 1,
+                        length,
+                    });
+                }
+            }
+            last = Some(j);
+        }
+    }
+    None
 }
 
 fn side_name(start_direction: Direction) -> &'static str {
