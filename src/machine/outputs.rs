@@ -6,6 +6,8 @@
 //! rename) through [`crate::atomic::write_atomic`], so a crash or a full disk never leaves a
 //! half file under a final name.
 //!
+//! The targets come from `[machine]` of `design.toml` (`crate::design::MachineSettings`):
+//!
 //! ```toml
 //! [machine]
 //! targets = ["kh868", "shima-dat", "knitout"]   # Brother profile names, "shima-dat", "knitout"
@@ -14,8 +16,6 @@
 //! ```
 
 use std::path::{Path, PathBuf};
-
-use serde::{Deserialize, Serialize};
 
 use crate::knitmap::KnittingMap;
 use crate::machine::knitout::{self, KnitoutError};
@@ -27,39 +27,6 @@ use crate::machine::stream::{NeedleStream, Placement, StreamError};
 pub const TARGET_SHIMA_DAT: &str = "shima-dat";
 /// Target name of the knitout output.
 pub const TARGET_KNITOUT: &str = "knitout";
-
-/// `[machine]` of `design.toml`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MachineSection {
-    /// What to write: Brother profile names (`"kh868"`, …), `"shima-dat"`, `"knitout"`.
-    #[serde(default = "default_targets")]
-    pub targets: Vec<String>,
-    /// Where wale 0 sits on a Brother bed.
-    #[serde(default)]
-    pub placement: Placement,
-    /// The V-bed profile used for `"shima-dat"` and `"knitout"`.
-    #[serde(default = "default_vbed")]
-    pub vbed: String,
-}
-
-fn default_targets() -> Vec<String> {
-    vec!["kh868".to_string()]
-}
-
-fn default_vbed() -> String {
-    "shima-svr093".to_string()
-}
-
-impl Default for MachineSection {
-    fn default() -> Self {
-        MachineSection {
-            targets: default_targets(),
-            placement: Placement::default(),
-            vbed: default_vbed(),
-        }
-    }
-}
 
 /// One output file: its name inside the plan folder and its bytes.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -117,19 +84,21 @@ pub enum OutputError {
     },
 }
 
-/// The files of every target in `section`, in target order. Brother targets give
+/// The files of every target, in target order. Brother targets give
 /// `needles.jsonl` and `instructions.txt` (the first one; later ones add `-<name>`),
 /// `"knitout"` gives `program.k`, `"shima-dat"` gives `program.dat`.
 pub fn render_targets(
     map: &KnittingMap,
-    section: &MachineSection,
+    targets: &[String],
+    placement: Placement,
+    vbed: &str,
     catalog: &MachineCatalog,
 ) -> Result<Vec<OutputFile>, OutputError> {
     let mut files = Vec::new();
     let mut brother_seen = false;
     let mut knitout_program = None;
-    for (i, target) in section.targets.iter().enumerate() {
-        if section.targets[..i].contains(target) {
+    for (i, target) in targets.iter().enumerate() {
+        if targets[..i].contains(target) {
             return Err(OutputError::Duplicate {
                 target: target.clone(),
             });
@@ -138,7 +107,7 @@ pub fn render_targets(
             TARGET_KNITOUT | TARGET_SHIMA_DAT => {
                 let (program, vbed) = match &knitout_program {
                     Some(p) => p,
-                    None => knitout_program.insert(vbed_program(map, section, catalog, target)?),
+                    None => knitout_program.insert(vbed_program(map, vbed, catalog, target)?),
                 };
                 if target == TARGET_KNITOUT {
                     files.push(OutputFile {
@@ -165,13 +134,12 @@ pub fn render_targets(
                         machine: name.to_string(),
                     });
                 }
-                let stream =
-                    NeedleStream::from_map(map, profile, section.placement).map_err(|source| {
-                        OutputError::Stream {
-                            target: target.clone(),
-                            source,
-                        }
-                    })?;
+                let stream = NeedleStream::from_map(map, profile, placement).map_err(|source| {
+                    OutputError::Stream {
+                        target: target.clone(),
+                        source,
+                    }
+                })?;
                 let suffix = if brother_seen {
                     format!("-{name}")
                 } else {
@@ -194,7 +162,7 @@ pub fn render_targets(
 
 fn vbed_program(
     map: &KnittingMap,
-    section: &MachineSection,
+    vbed: &str,
     catalog: &MachineCatalog,
     target: &str,
 ) -> Result<
@@ -204,12 +172,10 @@ fn vbed_program(
     ),
     OutputError,
 > {
-    let entry = catalog
-        .entry(&section.vbed)
-        .map_err(|source| OutputError::Profile {
-            target: target.to_string(),
-            source,
-        })?;
+    let entry = catalog.entry(vbed).map_err(|source| OutputError::Profile {
+        target: target.to_string(),
+        source,
+    })?;
     let vbed = entry
         .vbed
         .clone()
@@ -241,30 +207,12 @@ mod tests {
     use crate::machine::synthetic;
 
     #[test]
-    fn section_parses_from_toml_with_defaults() {
-        let s: MachineSection = toml::from_str(
-            "targets = [\"kh868\", \"shima-dat\", \"knitout\"]\nplacement = { needle = 40 }\n",
-        )
-        .unwrap();
-        assert_eq!(s.placement, Placement::Needle(40));
-        assert_eq!(s.vbed, "shima-svr093");
-        let d: MachineSection = toml::from_str("").unwrap();
-        assert_eq!(d, MachineSection::default());
-        let c: MachineSection = toml::from_str("placement = \"centered\"").unwrap();
-        assert_eq!(c.placement, Placement::Centered);
-        assert!(toml::from_str::<MachineSection>("target = []").is_err());
-    }
-
-    #[test]
     fn renders_every_target_and_names_files() {
         let map = synthetic::rectangle(10, 4, synthetic::birdseye);
-        let section = MachineSection {
-            targets: ["kh868", "shima-dat", "knitout", "kh270"]
-                .map(String::from)
-                .to_vec(),
-            ..MachineSection::default()
-        };
-        let files = render_targets(&map, &section, &MachineCatalog::bundled()).unwrap();
+        let targets = ["kh868", "shima-dat", "knitout", "kh270"].map(String::from);
+        let cat = MachineCatalog::bundled();
+        let files =
+            render_targets(&map, &targets, Placement::Centered, "shima-svr093", &cat).unwrap();
         let names: Vec<_> = files.iter().map(|f| f.name.as_str()).collect();
         assert_eq!(
             names,
@@ -288,24 +236,28 @@ mod tests {
     fn bad_targets_are_explained() {
         let map = synthetic::rectangle(4, 2, synthetic::birdseye);
         let cat = MachineCatalog::bundled();
-        let with = |t: &[&str]| MachineSection {
-            targets: t.iter().map(|s| s.to_string()).collect(),
-            ..MachineSection::default()
+        let run = |map: &KnittingMap, t: &[&str], vbed: &str| {
+            let targets: Vec<String> = t.iter().map(|s| s.to_string()).collect();
+            render_targets(map, &targets, Placement::Centered, vbed, &cat)
         };
         assert!(matches!(
-            render_targets(&map, &with(&["kh999"]), &cat),
+            run(&map, &["kh999"], "shima-svr093"),
             Err(OutputError::Profile { .. })
         ));
         assert!(matches!(
-            render_targets(&map, &with(&["shima-svr093"]), &cat),
+            run(&map, &["shima-svr093"], "shima-svr093"),
             Err(OutputError::NotBrother { .. })
         ));
         assert!(matches!(
-            render_targets(&map, &with(&["knitout", "knitout"]), &cat),
+            run(&map, &["knitout", "knitout"], "shima-svr093"),
             Err(OutputError::Duplicate { .. })
         ));
+        assert!(matches!(
+            run(&map, &["knitout"], "kh868"),
+            Err(OutputError::Knitout(_))
+        ));
         let wide = synthetic::rectangle(250, 1, |_, _| crate::knitmap::Yarn::Firm);
-        let err = render_targets(&wide, &with(&["kh868"]), &cat).unwrap_err();
+        let err = run(&wide, &["kh868"], "shima-svr093").unwrap_err();
         assert!(err.to_string().contains("250") && err.to_string().contains("200"));
     }
 
