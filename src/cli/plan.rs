@@ -32,7 +32,11 @@ pub fn run(args: Args) -> miette::Result<()> {
     let bar = TerminalProgress::new(args.quiet);
     let summary = pipeline::plan_to_dir_with(&args.design, &args.out, &config, &bar)?;
     bar.done();
-    println!("planned {} into {}", summary.design_name, args.out.display());
+    println!(
+        "planned {} into {}",
+        summary.design_name,
+        args.out.display()
+    );
     println!(
         "  {} stitches, {} courses × {} wales, {} yarn region(s)",
         summary.stitches, summary.courses, summary.wales, summary.yarn_regions
@@ -50,10 +54,15 @@ struct TerminalProgress {
 
 impl TerminalProgress {
     fn new(quiet: bool) -> Self {
-        let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr()) };
-        let style = ProgressStyle::with_template("{spinner} {prefix:>12} [{bar:30}] {pos}/{len} {elapsed}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> ");
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr())
+        };
+        let style =
+            ProgressStyle::with_template("{spinner} {prefix:>12} [{bar:30}] {pos}/{len} {elapsed}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> ");
         bar.set_style(style);
         bar.enable_steady_tick(Duration::from_millis(200));
         TerminalProgress { bar }

@@ -23,25 +23,43 @@ pub enum DesignError {
         code(knitd::design::toml),
         help("fix the TOML at that line; the README's \"Design bundles\" section lists every key")
     )]
-    Toml { path: PathBuf, line: usize, column: usize, message: String },
+    Toml {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
 
     #[error("{path}: `{key}` is {problem}")]
     #[diagnostic(code(knitd::design::invalid_value), help("{help}"))]
-    InvalidValue { path: PathBuf, key: String, problem: String, help: String },
+    InvalidValue {
+        path: PathBuf,
+        key: String,
+        problem: String,
+        help: String,
+    },
 
     #[error("{path}: the file `{file}` named by `{key}` leads outside the design's folder")]
     #[diagnostic(
         code(knitd::design::path_escape),
         help("name files relative to the design folder, without `..`, absolute paths or symlinks that leave it")
     )]
-    PathEscapes { path: PathBuf, key: String, file: String },
+    PathEscapes {
+        path: PathBuf,
+        key: String,
+        file: String,
+    },
 
     #[error("{path}: {size} bytes is too large to be a garment (limit {limit} bytes)")]
     #[diagnostic(
         code(knitd::design::too_large),
         help("a garment mesh of a few hundred thousand triangles is a few tens of MB; decimate the mesh")
     )]
-    TooLarge { path: PathBuf, size: u64, limit: u64 },
+    TooLarge {
+        path: PathBuf,
+        size: u64,
+        limit: u64,
+    },
 
     #[error("{path}: {source}")]
     #[diagnostic(code(knitd::design::mesh), help("{help}"))]
@@ -60,7 +78,11 @@ pub enum DesignError {
         code(knitd::design::not_a_disk),
         help("cut the garment into panels (e.g. along side seams) so each piece opens flat like a sheet; each panel is its own design")
     )]
-    NotADisk { path: PathBuf, boundary_loops: usize, genus: i64 },
+    NotADisk {
+        path: PathBuf,
+        boundary_loops: usize,
+        genus: i64,
+    },
 
     #[error("{path}: the geodesic source does not lie on the surface: {detail}")]
     #[diagnostic(

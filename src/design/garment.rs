@@ -7,21 +7,36 @@ use super::paths::resolve_in_bundle;
 use crate::mesh::shapes::Shape;
 use crate::mesh::{obj, topology, TriMesh};
 
-
 /// Builds and checks the garment named by the `[garment]` table.
-pub(super) fn build(design_toml: &Path, dir: &Path, table: &toml::Table) -> Result<TriMesh, DesignError> {
+pub(super) fn build(
+    design_toml: &Path,
+    dir: &Path,
+    table: &toml::Table,
+) -> Result<TriMesh, DesignError> {
     let mesh = match table.get("mesh") {
         Some(value) => {
             if table.len() > 1 {
-                return Err(invalid(design_toml, "garment", "a mesh file and other keys at once",
-                    "give either `mesh = \"file.obj\"` or `shape = \"...\"` with its parameters"));
+                return Err(invalid(
+                    design_toml,
+                    "garment",
+                    "a mesh file and other keys at once",
+                    "give either `mesh = \"file.obj\"` or `shape = \"...\"` with its parameters",
+                ));
             }
             let Some(file) = value.as_str() else {
-                return Err(invalid(design_toml, "garment.mesh", "not a string", "write `mesh = \"garment.obj\"`"));
+                return Err(invalid(
+                    design_toml,
+                    "garment.mesh",
+                    "not a string",
+                    "write `mesh = \"garment.obj\"`",
+                ));
             };
             let path = resolve_in_bundle(design_toml, dir, "garment.mesh", file)?;
-            let text = std::fs::read_to_string(&path)
-                .map_err(|source| DesignError::Unreadable { path: path.clone(), source })?;
+            let text =
+                std::fs::read_to_string(&path).map_err(|source| DesignError::Unreadable {
+                    path: path.clone(),
+                    source,
+                })?;
             obj::parse_obj(&text, file).map_err(|source| mesh_error(&path, source))?
         }
         None => {
@@ -29,7 +44,9 @@ pub(super) fn build(design_toml: &Path, dir: &Path, table: &toml::Table) -> Resu
                 invalid(design_toml, "garment", &format!("not a known garment ({})", e.message()),
                     "give `mesh = \"garment.obj\"` or `shape = \"hemisphere\" | \"triple-peak\" | \"sleeve\" | \"sheet\"` with its parameters")
             })?;
-            shape.build().map_err(|source| mesh_error(design_toml, source))?
+            shape
+                .build()
+                .map_err(|source| mesh_error(design_toml, source))?
         }
     };
     let topo = topology::check_topology(&mesh).map_err(|source| mesh_error(design_toml, source))?;
@@ -46,9 +63,16 @@ pub(super) fn build(design_toml: &Path, dir: &Path, table: &toml::Table) -> Resu
 fn mesh_error(path: &Path, source: crate::mesh::MeshError) -> DesignError {
     let help = {
         use miette::Diagnostic as _;
-        source.help().map(|h| h.to_string()).unwrap_or_else(|| "repair the mesh in a modelling tool".into())
+        source
+            .help()
+            .map(|h| h.to_string())
+            .unwrap_or_else(|| "repair the mesh in a modelling tool".into())
     };
-    DesignError::Mesh { path: path.to_path_buf(), source, help }
+    DesignError::Mesh {
+        path: path.to_path_buf(),
+        source,
+        help,
+    }
 }
 
 pub(super) fn invalid(path: &Path, key: &str, problem: &str, help: &str) -> DesignError {

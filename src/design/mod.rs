@@ -8,6 +8,7 @@ mod error;
 pub mod material;
 mod paths;
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -18,6 +19,8 @@ pub use paths::{resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
 use crate::field::FieldSource;
 use crate::machine::stream::Placement;
 use crate::mesh::TriMesh;
+use crate::tiling::patterns::PatternOverride;
+use crate::tiling::SeamMode;
 use material::MaterialSpec;
 
 /// The file name of a design's description inside its bundle.
@@ -33,8 +36,21 @@ pub struct Design {
     pub knitting: KnittingSettings,
     pub material: MaterialSpec,
     /// `[patterns]`: overrides merged over the pattern library (see `docs/patterns.md`).
-    pub pattern_overrides: Option<toml::Table>,
+    pub pattern_overrides: BTreeMap<String, PatternOverride>,
+    pub tiling: TilingSettings,
     pub machine: MachineSettings,
+}
+
+/// `[tiling]` of `design.toml`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TilingSettings {
+    /// `"mst"` (seams along a minimal spanning tree, the default) or `"bfs"` (plain flooding).
+    #[serde(default)]
+    pub seams: SeamMode,
+    /// Tie the floating yarn in at the middle of every float longer than the machine allows.
+    #[serde(default)]
+    pub break_long_floats: bool,
 }
 
 /// `[knitting]` of `design.toml`.
@@ -74,12 +90,20 @@ pub struct MachineSettings {
 
 impl Default for MachineSettings {
     fn default() -> Self {
-        MachineSettings { targets: default_targets(), placement: Placement::default(), vbed: default_vbed() }
+        MachineSettings {
+            targets: default_targets(),
+            placement: Placement::default(),
+            vbed: default_vbed(),
+        }
     }
 }
 
 fn default_targets() -> Vec<String> {
-    vec!["kh868".to_string(), "knitout".to_string(), "shima-dat".to_string()]
+    vec![
+        "kh868".to_string(),
+        "knitout".to_string(),
+        "shima-dat".to_string(),
+    ]
 }
 
 fn default_vbed() -> String {
@@ -99,7 +123,9 @@ struct DesignFile {
     #[serde(default)]
     material: MaterialSpec,
     #[serde(default)]
-    patterns: Option<toml::Table>,
+    patterns: BTreeMap<String, PatternOverride>,
+    #[serde(default)]
+    tiling: TilingSettings,
     #[serde(default)]
     machine: MachineSettings,
 }
@@ -116,13 +142,22 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
         (dir, path.to_path_buf())
     };
     let size = std::fs::metadata(&toml_path)
-        .map_err(|source| DesignError::Unreadable { path: toml_path.clone(), source })?
+        .map_err(|source| DesignError::Unreadable {
+            path: toml_path.clone(),
+            source,
+        })?
         .len();
     if size > 1024 * 1024 {
-        return Err(DesignError::TooLarge { path: toml_path, size, limit: 1024 * 1024 });
+        return Err(DesignError::TooLarge {
+            path: toml_path,
+            size,
+            limit: 1024 * 1024,
+        });
     }
-    let text = std::fs::read_to_string(&toml_path)
-        .map_err(|source| DesignError::Unreadable { path: toml_path.clone(), source })?;
+    let text = std::fs::read_to_string(&toml_path).map_err(|source| DesignError::Unreadable {
+        path: toml_path.clone(),
+        source,
+    })?;
     let file: DesignFile = parse_toml(&toml_path, &text)?;
     check_name(&toml_path, &file.name)?;
     let garment = garment::build(&toml_path, &dir, &file.garment)?;
@@ -137,15 +172,27 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
         knitting: file.knitting,
         material: file.material,
         pattern_overrides: file.patterns,
+        tiling: file.tiling,
         machine: file.machine,
     })
 }
 
 /// Parses TOML into `T`, turning errors into a [`DesignError::Toml`] with line and column.
-pub(crate) fn parse_toml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T, DesignError> {
+pub(crate) fn parse_toml<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    text: &str,
+) -> Result<T, DesignError> {
     toml::from_str(text).map_err(|e: toml::de::Error| {
-        let (line, column) = e.span().map(|span| line_column(text, span.start)).unwrap_or((1, 1));
-        DesignError::Toml { path: path.to_path_buf(), line, column, message: e.message().to_string() }
+        let (line, column) = e
+            .span()
+            .map(|span| line_column(text, span.start))
+            .unwrap_or((1, 1));
+        DesignError::Toml {
+            path: path.to_path_buf(),
+            line,
+            column,
+            message: e.message().to_string(),
+        }
     })
 }
 
@@ -162,7 +209,9 @@ fn check_name(path: &Path, name: &str) -> Result<(), DesignError> {
     let portable = !name.is_empty()
         && name.len() <= 64
         && !name.starts_with('.')
-        && name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
     if portable {
         Ok(())
     } else {

@@ -30,18 +30,27 @@ pub fn resolve_in_bundle(
         return Err(escapes());
     }
     let joined = dir.join(relative);
-    let unreadable = |source| DesignError::Unreadable { path: joined.clone(), source };
-    let real_dir = dir.canonicalize().map_err(|source| DesignError::Unreadable {
-        path: dir.to_path_buf(),
+    let unreadable = |source| DesignError::Unreadable {
+        path: joined.clone(),
         source,
-    })?;
+    };
+    let real_dir = dir
+        .canonicalize()
+        .map_err(|source| DesignError::Unreadable {
+            path: dir.to_path_buf(),
+            source,
+        })?;
     let real_file = joined.canonicalize().map_err(unreadable)?;
     if !real_file.starts_with(&real_dir) {
         return Err(escapes());
     }
     let size = std::fs::metadata(&real_file).map_err(unreadable)?.len();
     if size > MAX_DESIGN_FILE_BYTES {
-        return Err(DesignError::TooLarge { path: joined, size, limit: MAX_DESIGN_FILE_BYTES });
+        return Err(DesignError::TooLarge {
+            path: joined,
+            size,
+            limit: MAX_DESIGN_FILE_BYTES,
+        });
     }
     Ok(joined)
 }
@@ -70,7 +79,10 @@ mod tests {
         let toml = dir.path().join("design.toml");
         for bad in ["../garment.obj", "/etc/passwd", "a/../../x.obj", ""] {
             let err = resolve_in_bundle(&toml, dir.path(), "garment.mesh", bad).unwrap_err();
-            assert!(matches!(err, DesignError::PathEscapes { .. }), "{bad}: {err}");
+            assert!(
+                matches!(err, DesignError::PathEscapes { .. }),
+                "{bad}: {err}"
+            );
         }
     }
 
@@ -79,7 +91,11 @@ mod tests {
         let outside = tempfile::tempdir().unwrap();
         std::fs::write(outside.path().join("secret.obj"), "v 0 0 0\n").unwrap();
         let dir = bundle();
-        std::os::unix::fs::symlink(outside.path().join("secret.obj"), dir.path().join("link.obj")).unwrap();
+        std::os::unix::fs::symlink(
+            outside.path().join("secret.obj"),
+            dir.path().join("link.obj"),
+        )
+        .unwrap();
         let toml = dir.path().join("design.toml");
         let err = resolve_in_bundle(&toml, dir.path(), "garment.mesh", "link.obj").unwrap_err();
         assert!(matches!(err, DesignError::PathEscapes { .. }), "{err}");

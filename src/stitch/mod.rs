@@ -10,7 +10,7 @@
 //! curve segment) that `courses` needs to trace courses.
 
 mod diffusion;
-mod grid;
+pub mod grid;
 mod stats;
 mod strip;
 #[cfg(test)]
