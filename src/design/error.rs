@@ -61,6 +61,16 @@ pub enum DesignError {
         limit: u64,
     },
 
+    /// A problem in a mesh file (the message names the file and line itself).
+    #[error("{source}")]
+    #[diagnostic(code(knitd::design::mesh_file), help("{help}"))]
+    MeshFile {
+        #[source]
+        source: crate::mesh::MeshError,
+        help: String,
+    },
+
+    /// A problem with the garment surface (procedural or loaded), named by the design file.
     #[error("{path}: {source}")]
     #[diagnostic(code(knitd::design::mesh), help("{help}"))]
     Mesh {

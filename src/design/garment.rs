@@ -13,7 +13,7 @@ pub(super) fn build(
     dir: &Path,
     table: &toml::Table,
 ) -> Result<TriMesh, DesignError> {
-    let mesh = match table.get("mesh") {
+    let (mesh, origin) = match table.get("mesh") {
         Some(value) => {
             if table.len() > 1 {
                 return Err(invalid(
@@ -37,22 +37,27 @@ pub(super) fn build(
                     path: path.clone(),
                     source,
                 })?;
-            obj::parse_obj(&text, file).map_err(|source| mesh_error(&path, source))?
+            let mesh = obj::parse_obj(&text, &path.display().to_string()).map_err(|source| {
+                let help = help_of(&source);
+                DesignError::MeshFile { source, help }
+            })?;
+            (mesh, path)
         }
         None => {
             let shape: Shape = table.clone().try_into().map_err(|e: toml::de::Error| {
                 invalid(design_toml, "garment", &format!("not a known garment ({})", e.message()),
                     "give `mesh = \"garment.obj\"` or `shape = \"hemisphere\" | \"triple-peak\" | \"sleeve\" | \"sheet\"` with its parameters")
             })?;
-            shape
+            let mesh = shape
                 .build()
-                .map_err(|source| mesh_error(design_toml, source))?
+                .map_err(|source| mesh_error(design_toml, source))?;
+            (mesh, design_toml.to_path_buf())
         }
     };
-    let topo = topology::check_topology(&mesh).map_err(|source| mesh_error(design_toml, source))?;
+    let topo = topology::check_topology(&mesh).map_err(|source| mesh_error(&origin, source))?;
     if !topo.is_disk() {
         return Err(DesignError::NotADisk {
-            path: design_toml.to_path_buf(),
+            path: origin,
             boundary_loops: topo.boundary_loops,
             genus: topo.genus,
         });
@@ -61,18 +66,20 @@ pub(super) fn build(
 }
 
 fn mesh_error(path: &Path, source: crate::mesh::MeshError) -> DesignError {
-    let help = {
-        use miette::Diagnostic as _;
-        source
-            .help()
-            .map(|h| h.to_string())
-            .unwrap_or_else(|| "repair the mesh in a modelling tool".into())
-    };
+    let help = help_of(&source);
     DesignError::Mesh {
         path: path.to_path_buf(),
         source,
         help,
     }
+}
+
+fn help_of(error: &crate::mesh::MeshError) -> String {
+    use miette::Diagnostic as _;
+    error
+        .help()
+        .map(|h| h.to_string())
+        .unwrap_or_else(|| "repair the mesh in a modelling tool".into())
 }
 
 pub(super) fn invalid(path: &Path, key: &str, problem: &str, help: &str) -> DesignError {

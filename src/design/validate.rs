@@ -94,12 +94,9 @@ pub(super) fn source_on_surface(
             }
         }
         FieldSource::Plane { point, normal } => {
-            let n = *normal;
-            if !(n.norm() > 1e-12) {
-                return Err(off("the plane's normal is zero".into()));
-            }
+            // FieldSource refuses a zero normal when it is parsed.
+            let n = normal.normalize();
             let p = *point;
-            let n = n.normalize();
             let (lo, hi) =
                 mesh.positions
                     .iter()
