@@ -8,4 +8,5 @@ mod design;
 mod hil;
 mod machine;
 mod pipeline;
+mod plan;
 mod tiling;
