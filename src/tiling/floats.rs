@@ -100,7 +100,7 @@ fn walk(map: &KnittingMap, mut found: impl FnMut(Run), keep: impl Fn(u32) -> boo
     let mut per_course = Vec::with_capacity(map.course_order.len());
     let mut jumps = 0usize;
     let mut longest_jump = 0u32;
-    let mut previous: Option<(u32, u32)> = None; // (yarn region, last wale)
+    let mut previous: Option<(u32, u32, u32)> = None; // (yarn region, last course, last wale)
     for run in &map.course_order {
         let Some(list) = by_course.get(run.course as usize) else {
             continue;
@@ -115,14 +115,16 @@ fn walk(map: &KnittingMap, mut found: impl FnMut(Run), keep: impl Fn(u32) -> boo
         let ordered: Vec<usize> = ordered.copied().collect();
         let first_wale = map.stitches[ordered[0]].wale;
         match previous {
-            Some((region, last_wale)) if region == run.yarn_region => {
+            Some((region, last_course, last_wale)) if region == run.yarn_region => {
                 let gap = first_wale.abs_diff(last_wale).saturating_sub(1);
                 if gap > 0 {
                     jumps += 1;
                     longest_jump = longest_jump.max(gap);
                     for t in tracks.iter_mut().filter(|t| t.started) {
+                        // The jump starts where the last course ended, so a float with it
+                        // counts as between courses.
                         if t.start.is_none() {
-                            t.start = Some((run.course, first_wale));
+                            t.start = Some((last_course, last_wale));
                         }
                         t.length += gap;
                     }
@@ -179,7 +181,7 @@ fn walk(map: &KnittingMap, mut found: impl FnMut(Run), keep: impl Fn(u32) -> boo
             soft: longest[1],
         });
         let last_wale = map.stitches[ordered[ordered.len() - 1]].wale;
-        previous = Some((run.yarn_region, last_wale));
+        previous = Some((run.yarn_region, run.course, last_wale));
     }
     Walk {
         per_course,
@@ -358,6 +360,8 @@ mod tests {
         let r = analyse(&m, 10);
         assert_eq!(r.course_jumps, 1);
         assert_eq!(r.longest_course_jump, 3);
+        assert_eq!(r.longest_in_course_soft, 0);
+        assert_eq!(r.longest_between_courses_soft, 5);
     }
 
     #[test]
