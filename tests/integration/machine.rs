@@ -1,1 +1,387 @@
-//! Integration tests: machine.
+//! Integration tests: machine outputs — needle streams, knitout, Shima DAT — on small
+//! deterministic example maps, against golden files and the rules of the issue.
+//!
+//! Golden files live in `tests/golden/`; after a deliberate format change, regenerate them with
+//! `KNITD_BLESS=1 cargo test --test integration machine::` and review the diff.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use knitd::knitmap::{Direction, KnittingMap, Yarn};
+use knitd::machine::knitout::{self, KnitoutProgram};
+use knitd::machine::outputs::{render_targets, write_outputs};
+use knitd::machine::profile::{MachineCatalog, MachineKind};
+use knitd::machine::shima::{self, DatImage};
+use knitd::machine::stream::{NeedleStream, Placement};
+use knitd::machine::synthetic;
+
+/// The small examples: name and map.
+fn examples() -> Vec<(&'static str, KnittingMap)> {
+    vec![
+        (
+            "rect-birdseye",
+            synthetic::rectangle(16, 6, synthetic::birdseye),
+        ),
+        (
+            "wedge-stripes",
+            synthetic::with_yarns(synthetic::short_row_wedge(20, 6), synthetic::stripes3),
+        ),
+        ("two-regions", synthetic::two_regions(12, 3)),
+    ]
+}
+
+fn golden_dir() -> PathBuf {
+    crate::util::repo_root().join("tests/golden")
+}
+
+/// Compares `bytes` with golden file `name`, or rewrites it when `KNITD_BLESS` is set.
+fn check_golden(name: &str, bytes: &[u8]) {
+    let path = golden_dir().join(name);
+    if std::env::var_os("KNITD_BLESS").is_some() {
+        std::fs::create_dir_all(golden_dir()).unwrap();
+        std::fs::write(&path, bytes).unwrap();
+        return;
+    }
+    let want = std::fs::read(&path).unwrap_or_else(|e| {
+        panic!(
+            "golden file {} missing ({e}); run with KNITD_BLESS=1 to create it",
+            path.display()
+        )
+    });
+    assert!(
+        want == bytes,
+        "{} differs from the output; if the change is intended, re-bless with KNITD_BLESS=1",
+        path.display()
+    );
+}
+
+fn vbed() -> (
+    knitd::machine::profile::MachineProfile,
+    knitd::machine::profile::VBedSettings,
+) {
+    let cat = MachineCatalog::bundled();
+    let e = cat.entry("shima-svr093").unwrap();
+    (e.profile.clone(), e.vbed.clone().unwrap())
+}
+
+#[test]
+fn golden_streams_knitout_and_dat() {
+    let cat = MachineCatalog::bundled();
+    let kh868 = cat.profile("kh868").unwrap();
+    let (svr, v) = vbed();
+    for (name, map) in examples() {
+        let stream = NeedleStream::from_map(&map, kh868, Placement::Centered).unwrap();
+        check_golden(
+            &format!("{name}.needles.jsonl"),
+            stream.to_jsonl().as_bytes(),
+        );
+        check_golden(
+            &format!("{name}.instructions.txt"),
+            stream.instruction_sheet().as_bytes(),
+        );
+        let program = knitout::from_map(&map, &svr, &v).unwrap();
+        check_golden(&format!("{name}.k"), program.to_text().as_bytes());
+        check_golden(
+            &format!("{name}.dat"),
+            &shima::write_dat(&program, &v).unwrap(),
+        );
+    }
+}
+
+#[test]
+fn selection_selects_exactly_the_feeder_b_stitches_on_every_brother() {
+    let cat = MachineCatalog::bundled();
+    for entry in cat
+        .machines
+        .iter()
+        .filter(|m| m.profile.kind == MachineKind::BrotherSingleBed)
+    {
+        let profile = &entry.profile;
+        let feeder_b = if profile.feeder_b == "soft" {
+            Yarn::Soft
+        } else {
+            Yarn::Firm
+        };
+        for (name, map) in examples() {
+            let stream = NeedleStream::from_map(&map, profile, Placement::Centered).unwrap();
+            assert_eq!(stream.header.needle_count, profile.needle_count);
+            let wale0 = stream.header.wale0_needle;
+            let by_course = map.stitches_by_course();
+            let mut courses_seen = Vec::new();
+            for (i, pass) in stream.passes.iter().enumerate() {
+                let ctx = format!("{} {name} pass {}", profile.name, pass.pass);
+                let [lo, hi] = pass.working;
+                // No needle outside the working range is selected.
+                for needle in 0..profile.needle_count {
+                    if needle < lo || needle > hi {
+                        assert!(
+                            !pass.is_selected(needle),
+                            "{ctx}: needle {needle} selected outside work"
+                        );
+                    }
+                }
+                for &[a, b] in &pass.hold {
+                    assert!(b < lo || a > hi, "{ctx}: hold {a}..={b} overlaps work");
+                }
+                if i > 0 {
+                    assert_eq!(
+                        pass.direction,
+                        stream.passes[i - 1].direction.reversed(),
+                        "{ctx}: carriage must alternate"
+                    );
+                }
+                let Some(course) = pass.course else {
+                    assert!(
+                        pass.selection.bytes().all(|b| b == b'0'),
+                        "{ctx}: only course passes select"
+                    );
+                    continue;
+                };
+                courses_seen.push(course);
+                let run = map
+                    .course_order
+                    .iter()
+                    .find(|r| r.course == course)
+                    .unwrap();
+                assert_eq!(pass.direction, run.direction, "{ctx}");
+                assert_eq!(
+                    [lo, hi],
+                    [wale0 + run.first_wale as u16, wale0 + run.last_wale as u16],
+                    "{ctx}"
+                );
+                for &s in &by_course[course as usize] {
+                    let st = &map.stitches[s];
+                    let needle = wale0 + st.wale as u16;
+                    assert_eq!(
+                        pass.is_selected(needle),
+                        st.yarn == feeder_b,
+                        "{ctx}: wale {}",
+                        st.wale
+                    );
+                }
+                // Floats, read back from the selection: a run of one yarn's absence between
+                // two of its stitches stays within the profile's limit.
+                for want in [true, false] {
+                    let mut last = None;
+                    for needle in lo..=hi {
+                        if pass.is_selected(needle) == want {
+                            if let Some(p) = last {
+                                assert!(
+                                    u32::from(needle - p - 1) <= profile.max_float,
+                                    "{ctx}: float"
+                                );
+                            }
+                            last = Some(needle);
+                        }
+                    }
+                }
+            }
+            let order: Vec<u32> = map.course_order.iter().map(|r| r.course).collect();
+            assert_eq!(
+                courses_seen, order,
+                "{} {name}: every course once, in knitting order",
+                profile.name
+            );
+            let first = &stream.passes[0];
+            let last = stream.passes.last().unwrap();
+            assert!(first.course.is_none() && first.notes.iter().any(|n| n.contains("cast on")));
+            assert!(last.course.is_none() && last.notes.iter().any(|n| n.contains("bind off")));
+        }
+    }
+}
+
+#[test]
+fn short_rows_hold_needles_and_the_sheet_says_so() {
+    let map = synthetic::with_yarns(synthetic::short_row_wedge(20, 6), synthetic::birdseye);
+    let kh868 = knitd::machine::profile::builtin("kh868").unwrap();
+    let stream = NeedleStream::from_map(&map, &kh868, Placement::Needle(0)).unwrap();
+    assert_eq!(stream.header.wale0_needle, 0);
+    let deepest = stream.passes.iter().find(|p| p.course == Some(6)).unwrap();
+    assert_eq!(deepest.working, [6, 13]);
+    assert_eq!(deepest.hold, vec![[0, 5], [14, 19]]);
+    let sheet = stream.instruction_sheet();
+    assert!(
+        sheet.contains("hold L100–L95 (0–5), L86–L81 (14–19)"),
+        "{sheet}"
+    );
+    assert!(sheet.contains("move needles L95 (5) to hold (E)"));
+}
+
+#[test]
+fn region_change_moves_the_carriage_and_cuts_yarn() {
+    let map = synthetic::two_regions(12, 3);
+    let kh868 = knitd::machine::profile::builtin("kh868").unwrap();
+    let stream = NeedleStream::from_map(&map, &kh868, Placement::Centered).unwrap();
+    let i = stream
+        .passes
+        .iter()
+        .position(|p| p.is_carriage_move())
+        .unwrap();
+    let mv = &stream.passes[i];
+    let next = &stream.passes[i + 1];
+    assert_eq!(next.course, Some(3));
+    assert_eq!(mv.direction, next.direction.reversed());
+    assert!(mv.notes.iter().any(|n| n.contains("cut both yarns")));
+    assert!(next.notes.iter().any(|n| n.contains("join the yarns")));
+}
+
+#[test]
+fn jsonl_file_round_trips() {
+    let dir = crate::util::TestDir::new("jsonl");
+    let (_, map) = examples().remove(1);
+    let kh868 = knitd::machine::profile::builtin("kh868").unwrap();
+    let stream = NeedleStream::from_map(&map, &kh868, Placement::Centered).unwrap();
+    let path = dir.path().join("needles.jsonl");
+    knitd::atomic::write_atomic(&path, stream.to_jsonl().as_bytes()).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    let first = text.lines().next().unwrap();
+    let header: serde_json::Value = serde_json::from_str(first).unwrap();
+    assert_eq!(header["format"], "knitd/needle-stream@1");
+    assert_eq!(header["machine"], "kh868");
+    assert_eq!(header["needle_count"], 200);
+    assert_eq!(header["wale0_needle"], 90);
+    assert_eq!(NeedleStream::from_jsonl(&text).unwrap(), stream);
+}
+
+#[test]
+fn dat_round_trips_and_decodes_to_the_knitout_it_came_from() {
+    let (svr, v) = vbed();
+    for (name, map) in examples() {
+        let program = knitout::from_map(&map, &svr, &v).unwrap();
+        // Go through the text, as a machine operator's file would.
+        let parsed = KnitoutProgram::parse(&program.to_text()).unwrap();
+        assert_eq!(parsed, program, "{name}");
+        let bytes = shima::write_dat(&parsed, &v).unwrap();
+        let img = DatImage::from_bytes(&bytes).unwrap();
+        assert_eq!(img.to_bytes(), bytes, "{name}: every pixel round-trips");
+        assert_eq!(
+            usize::from(img.width),
+            2 * 55 + map.wales as usize + 2,
+            "{name}: width = margins + needle slots"
+        );
+        let courses = shima::decode_courses(&img).unwrap();
+        let decoded = shima::program_steps(&courses).unwrap();
+        assert_eq!(decoded, knitout::steps(&parsed).unwrap(), "{name}");
+        // Every course's passes go the course's direction, one per carrier.
+        let passes: Vec<_> = decoded
+            .iter()
+            .filter_map(|s| match s {
+                knitout::Step::Pass(p) => Some(p),
+                knitout::Step::Yarn(_) => None,
+            })
+            .collect();
+        assert!(passes.iter().all(|p| p.carriers.len() <= 1));
+        assert!(passes.iter().any(|p| p.direction == Direction::Left));
+    }
+}
+
+/// Whether the outside checker (`pip install knitout-interpreter`) is importable.
+fn checker_available() -> bool {
+    Command::new("python3")
+        .args(["-c", "import knitout_interpreter.run_knitout"])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+const CHECKER: &str = r#"
+import sys, warnings
+from knitout_interpreter.run_knitout import run_knitout
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    run_knitout(sys.argv[1])
+for w in caught:
+    print("warning:", w.category.__name__, " ".join(str(w.message).split()))
+"#;
+
+fn run_checker(dir: &Path, name: &str, text: &str) {
+    // The checker's virtual machine only knows the SWG091N2; our `;;Machine:` names the real
+    // machine, so the checker gets the program without that optional header.
+    let body: String = text
+        .lines()
+        .filter(|l| !l.starts_with(";;Machine:"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let path = dir.join(format!("{name}.k"));
+    std::fs::write(&path, body).unwrap();
+    let out = Command::new("python3")
+        .arg("-c")
+        .arg(CHECKER)
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{name}: knitout checker failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    if !stdout.trim().is_empty() {
+        eprintln!("{name}: knitout checker notes:\n{stdout}");
+    }
+}
+
+knitd_test!(
+    knitout_passes_our_validator_and_the_outside_checker,
+    |dir| {
+        let (svr, v) = vbed();
+        let available = checker_available();
+        if !available {
+            eprintln!("note: knitout-interpreter is not installed (pip install knitout-interpreter); outside check skipped");
+        }
+        for (name, map) in examples() {
+            let program = knitout::from_map(&map, &svr, &v).unwrap();
+            let text = program.to_text();
+            assert!(text.starts_with(";!knitout-2\n"));
+            for header in [
+                ";;Machine: SVR093",
+                ";;Gauge: 14",
+                ";;Carriers: 1 2 3 4 5 6 7 8 9 10",
+                ";;Yarn-3:",
+                ";;Yarn-4:",
+            ] {
+                assert!(text.contains(header), "{name}: {header}");
+            }
+            let report =
+                knitout::validate(&KnitoutProgram::parse(&text).unwrap(), svr.max_float).unwrap();
+            assert!(report.longest_float <= svr.max_float);
+            assert!(report.warnings.is_empty(), "{name}: {:?}", report.warnings);
+            if available {
+                run_checker(dir, name, &text);
+            }
+        }
+    }
+);
+
+knitd_test!(outputs_are_written_for_the_targets_asked, |dir| {
+    let (_, map) = examples().remove(0);
+    let targets = ["kh868", "shima-dat", "knitout"].map(String::from);
+    let files = render_targets(
+        &map,
+        &targets,
+        Placement::Centered,
+        "shima-svr093",
+        &MachineCatalog::bundled(),
+    )
+    .unwrap();
+    let paths = write_outputs(dir, &files).unwrap();
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "instructions.txt",
+            "needles.jsonl",
+            "program.dat",
+            "program.k"
+        ]
+    );
+    assert_eq!(paths.len(), 4);
+    // Writing again replaces the files in place and leaves no temporary files behind.
+    write_outputs(dir, &files).unwrap();
+    assert_eq!(std::fs::read_dir(dir).unwrap().count(), 4);
+    let dat = std::fs::read(dir.join("program.dat")).unwrap();
+    assert!(DatImage::from_bytes(&dat).is_ok());
+});
