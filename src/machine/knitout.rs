@@ -8,7 +8,8 @@
 //! - the firm and soft yarns each have a carrier (`[machine.vbed]` of the profile);
 //! - cast-on: alternate tucks leftward then rightward, a leftward knit row, the hook released
 //!   after that knit row (never after a pass with no knits); a rightward row too when the
-//!   first course goes leftward;
+//!   first course goes leftward; if the first course has soft stitches, the soft carrier comes
+//!   in on the hook with leftward tucks and is released after its first course pass;
 //! - each course: one pass per carrier (firm first) in the course's direction over that
 //!   carrier's stitches only, missing the other carrier's needles in between; a needle that
 //!   never held a loop gets a tuck instead of a knit; a carrier on the wrong side of its first
@@ -713,7 +714,8 @@ pub fn from_map(
         position: Default::default(),
     };
     w.headers();
-    w.cast_on(map);
+    let first = &yarns[map.course_order[0].course as usize];
+    w.cast_on(map, first.contains(&Yarn::Soft));
     let mut region = map.course_order[0].yarn_region;
     for run in &map.course_order {
         if run.yarn_region != region {
@@ -844,7 +846,10 @@ impl Writer<'_> {
         self.lines.push(Line::Yarn(op));
     }
 
-    fn cast_on(&mut self, map: &KnittingMap) {
+    /// Cast-on over the first course's needles. When the first course has soft stitches, the
+    /// soft carrier comes in here too, on the hook, with leftward tucks (the hook must start
+    /// leftward); its first course pass knits and releases the hook.
+    fn cast_on(&mut self, map: &KnittingMap, soft_in_first_course: bool) {
         let first = map.course_order[0];
         let (lo, hi) = (wale_needle(first.first_wale), wale_needle(first.last_wale));
         let c = self.vbed.firm_carrier;
@@ -866,6 +871,15 @@ impl Writer<'_> {
         if first.direction == Direction::Left {
             for n in lo..=hi {
                 self.op(NeedleOpKind::Knit, Direction::Right, n, c);
+            }
+        }
+        if soft_in_first_course {
+            let s = self.vbed.soft_carrier;
+            self.yarn(YarnOp::Inhook(s));
+            self.active.push(s);
+            self.hooked = Some(s);
+            for n in (lo..=hi).rev().step_by(2) {
+                self.op(NeedleOpKind::Tuck, Direction::Left, n, s);
             }
         }
         for n in lo..=hi {
@@ -982,9 +996,9 @@ mod tests {
                 Step::Yarn(_) => None,
             })
             .collect();
-        // Cast-on: 2 tuck passes + 1 knit pass; course 0 (+): firm, soft; course 1 (-) soft
-        // needs no kickback (it ends right of course 1's first soft needle)…
-        let course0: Vec<_> = passes[3..5].to_vec();
+        // Cast-on: 2 firm tuck passes, 1 firm knit pass, 1 soft tuck pass (course 0 has soft
+        // stitches); then course 0 (+): firm, soft.
+        let course0: Vec<_> = passes[4..6].to_vec();
         assert_eq!(course0[0].carriers, vec![3]);
         assert_eq!(course0[0].direction, Direction::Right);
         let knit_needles = |p: &CarriagePass| -> Vec<i32> {

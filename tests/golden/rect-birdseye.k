@@ -41,6 +41,15 @@ knit - f3 3
 knit - f2 3
 knit - f1 3
 releasehook 3
+inhook 4
+tuck - f16 4
+tuck - f14 4
+tuck - f12 4
+tuck - f10 4
+tuck - f8 4
+tuck - f6 4
+tuck - f4 4
+tuck - f2 4
 ; course 0 (+ wales 0..=15, yarn region 0)
 knit + f1 3
 miss + f2 3
@@ -57,7 +66,6 @@ miss + f12 3
 knit + f13 3
 miss + f14 3
 knit + f15 3
-in 4
 knit + f2 4
 miss + f3 4
 knit + f4 4
@@ -73,6 +81,7 @@ miss + f13 4
 knit + f14 4
 miss + f15 4
 knit + f16 4
+releasehook 4
 ; course 1 (- wales 0..=15, yarn region 0)
 miss + f16 3
 knit - f16 3

@@ -21,18 +21,22 @@ knit - f3 3
 knit - f2 3
 knit - f1 3
 releasehook 3
+inhook 4
+tuck - f6 4
+tuck - f4 4
+tuck - f2 4
 ; course 0 (+ wales 0..=5, yarn region 0)
 knit + f1 3
 miss + f2 3
 knit + f3 3
 miss + f4 3
 knit + f5 3
-in 4
 knit + f2 4
 miss + f3 4
 knit + f4 4
 miss + f5 4
 knit + f6 4
+releasehook 4
 ; course 1 (- wales 0..=5, yarn region 0)
 miss + f6 3
 knit - f6 3

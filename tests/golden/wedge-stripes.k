@@ -49,6 +49,17 @@ knit - f3 3
 knit - f2 3
 knit - f1 3
 releasehook 3
+inhook 4
+tuck - f20 4
+tuck - f18 4
+tuck - f16 4
+tuck - f14 4
+tuck - f12 4
+tuck - f10 4
+tuck - f8 4
+tuck - f6 4
+tuck - f4 4
+tuck - f2 4
 ; course 0 (+ wales 0..=19, yarn region 0)
 knit + f1 3
 knit + f2 3
@@ -70,7 +81,6 @@ miss + f17 3
 miss + f18 3
 knit + f19 3
 knit + f20 3
-in 4
 knit + f4 4
 knit + f5 4
 knit + f6 4
@@ -86,6 +96,7 @@ miss + f15 4
 knit + f16 4
 knit + f17 4
 knit + f18 4
+releasehook 4
 ; course 1 (- wales 1..=18, yarn region 0)
 knit - f19 3
 miss - f18 3
