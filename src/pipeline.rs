@@ -14,13 +14,14 @@ use miette::Diagnostic;
 use serde::Serialize;
 use thiserror::Error;
 
+use crate::compensate::{self, CompensateError, CompensateOptions, LevelCompensation};
 use crate::courses::{self, CourseError, CourseParams, CourseReport};
 use crate::design::{self, Design, DesignError};
 use crate::field::{self, CutReport, FieldError, PreparedField};
 use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::machine::outputs::{self, OutputError, OutputFile};
 use crate::machine::profile::{MachineCatalog, ProfileError};
-use crate::mesh::{self, TriMesh};
+use crate::mesh::{self, Adjacency, TriMesh};
 use crate::progress::Progress;
 use crate::render::{self, RenderError, RenderOptions};
 use crate::stitch::{self, StitchError, StitchParams, StitchReport};
@@ -97,6 +98,10 @@ pub enum PlanError {
 
     #[error(transparent)]
     #[diagnostic(transparent)]
+    Compensate(#[from] CompensateError),
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
     Stitch(#[from] StitchError),
 
     #[error(transparent)]
@@ -156,6 +161,7 @@ pub struct PlanReport {
     pub design: String,
     pub garment: GarmentReport,
     pub cuts: Vec<CutReport>,
+    pub compensation: CompensationReport,
     pub stitch_mesh: StitchReport,
     pub knitting_map: CourseReport,
     /// Stitches per (area / (s_w·s_h)) of the garment: 1 for a perfect cover.
@@ -214,16 +220,28 @@ pub fn plan(
     progress.stage("field", 1);
     let prepared: PreparedField =
         field::prepare_field(&design.garment, &k.source, k.stitch_width_mm)?;
-    // Cutting only duplicates vertices: triangle t of the cut mesh is triangle t of the garment.
-    let field_levels = triangle_levels.clone();
     timed("field", start);
+
+    // Cutting only duplicates vertices: triangle t of the cut mesh is triangle t of the garment,
+    // so the per-triangle levels carry over as they are.
+    let start = Instant::now();
+    progress.stage("compensation", 1);
+    let scales = compensate::scales_from_levels(&triangle_levels, &library)?;
+    let compensated =
+        compensate_geometry(&prepared, &triangle_levels, &scales, &design.compensation)?;
+    timed("compensation", start);
+    let Compensated {
+        mesh: field_mesh,
+        distance,
+        report: compensation,
+    } = compensated;
 
     let start = Instant::now();
     let params = StitchParams {
         apex_diffusion: k.apex_diffusion,
         ..StitchParams::new(k.stitch_width_mm, k.stitch_height_mm)
     };
-    let build = stitch::stitch_mesh(&prepared.mesh, &prepared.distance, &params, progress)?;
+    let build = stitch::stitch_mesh(&field_mesh, &distance, &params, progress)?;
     timed("stitch-mesh", start);
 
     let start = Instant::now();
@@ -235,7 +253,8 @@ pub fn plan(
 
     let start = Instant::now();
     progress.stage("tiling", 1);
-    let stitch_levels = carry_levels(&prepared.mesh, &field_levels, &stitch_mesh, &map);
+    let stitch_levels =
+        compensate::carry_levels(&field_mesh, &triangle_levels, &map, &stitch_mesh)?;
     let options = TilingOptions {
         seams: design.tiling.seams,
         collect_seam_edges: false,
@@ -256,7 +275,8 @@ pub fn plan(
         outputs::render_targets(&map, &m.targets, m.placement, &m.vbed, &config.machines)?;
     timed("machine", start);
 
-    let nominal = design.garment.area() / (k.stitch_width_mm * k.stitch_height_mm);
+    // The stitch mesh covers M̃ with standard-size stitches.
+    let nominal = field_mesh.area() / (k.stitch_width_mm * k.stitch_height_mm);
     let mut triangles_per_level = [0usize; 3];
     for &l in &triangle_levels {
         if let Some(n) = triangles_per_level.get_mut(l as usize) {
@@ -274,7 +294,8 @@ pub fn plan(
             stitch_height_mm: k.stitch_height_mm,
             triangles_per_level,
         },
-        cuts: prepared.cuts.clone(),
+        cuts: prepared.cuts,
+        compensation,
         stitch_mesh: build.report.clone(),
         knitting_map: course_report,
         stitch_count_ratio: map.stitches.len() as f64 / nominal,
@@ -288,8 +309,8 @@ pub fn plan(
     };
     Ok(Plan {
         design_name: design.name.clone(),
-        field_mesh: prepared.mesh,
-        distance: prepared.distance,
+        field_mesh,
+        distance,
         stitch_mesh,
         map,
         report,
@@ -310,52 +331,85 @@ fn max_float_of_targets(design: &Design, config: &PlanConfig) -> Result<u32, Pla
     Ok(limit)
 }
 
-/// Material level of each stitch: the level of the garment triangle nearest the stitch's centre.
-fn carry_levels(
-    mesh: &TriMesh,
+/// The surface the stitch mesh is built on, with its field.
+struct Compensated {
+    mesh: TriMesh,
+    distance: Vec<f64>,
+    report: CompensationReport,
+}
+
+/// Stitch-size compensation (paper §5.1): when the patterns' stitches differ from the standard
+/// size, build the inverse geometry M̃ and recompute the field on it from the same source
+/// (vertex and edge-point sources carry over by connectivity, i.e. by barycentric coordinates).
+fn compensate_geometry(
+    prepared: &PreparedField,
     triangle_levels: &[u8],
-    stitch_mesh: &StitchMesh,
-    map: &KnittingMap,
-) -> Vec<u8> {
-    let centroid = |corners: &mut dyn Iterator<Item = nalgebra::Vector3<f64>>| {
-        let (sum, n) = corners.fold((nalgebra::Vector3::zeros(), 0.0), |(s, n), p| {
-            (s + p, n + 1.0)
-        });
-        sum / f64::max(n, 1.0)
-    };
-    let centres: Vec<_> = (0..mesh.triangle_count())
-        .map(|t| centroid(&mut mesh.corners(t).into_iter()))
-        .collect();
-    let cell = (mesh.area() / mesh.triangle_count().max(1) as f64).sqrt() * 2.0;
-    let mut grid = stitch::grid::PointGrid::new(cell.max(1e-6));
-    for (t, c) in centres.iter().enumerate() {
-        grid.insert(t as u32, c);
-    }
-    map.stitches
+    scales: &[(f64, f64)],
+    options: &CompensateOptions,
+) -> Result<Compensated, PlanError> {
+    let frames = field::triangle_frames(&prepared.mesh, &prepared.distance);
+    let needed = scales
         .iter()
-        .map(|s| {
-            let c = centroid(&mut s.vertices.iter().map(|&v| stitch_mesh.vertices[v as usize]));
-            let mut best = (f64::INFINITY, None);
-            grid.for_each_near(&c, |t| {
-                let d = (centres[t as usize] - c).norm_squared();
-                if d < best.0 {
-                    best = (d, Some(t));
-                }
-            });
-            // The stitch mesh lies on the field mesh, so a triangle is always near; the linear
-            // scan is the fallback for a stitch that sits in an empty cell.
-            let t = best.1.unwrap_or_else(|| {
-                (0..centres.len() as u32)
-                    .min_by(|&a, &b| {
-                        (centres[a as usize] - c)
-                            .norm_squared()
-                            .total_cmp(&(centres[b as usize] - c).norm_squared())
-                    })
-                    .unwrap_or(0)
-            });
-            triangle_levels.get(t as usize).copied().unwrap_or(0)
-        })
-        .collect()
+        .any(|&(c, w)| (c - 1.0).abs() > 1e-9 || (w - 1.0).abs() > 1e-9);
+    if !needed {
+        let levels = compensate::compensation_report(
+            &prepared.mesh,
+            &prepared.mesh,
+            &frames,
+            triangle_levels,
+            scales,
+        )?;
+        return Ok(Compensated {
+            mesh: prepared.mesh.clone(),
+            distance: prepared.distance.clone(),
+            report: CompensationReport {
+                applied: false,
+                iterations: 0,
+                last_move_mm: 0.0,
+                levels,
+            },
+        });
+    }
+    let inverse = compensate::solve_inverse_geometry(&prepared.mesh, &frames, scales, options)?;
+    let adjacency = Adjacency::new(&inverse.mesh).map_err(FieldError::from)?;
+    let mut field =
+        field::distance_from(&inverse.mesh, &adjacency, prepared.source.clone(), false)?;
+    if prepared.signed {
+        // The side of the source is a property of the vertex, not of where M̃ moved it.
+        for (d, &before) in field.distance.iter_mut().zip(&prepared.distance) {
+            if before < 0.0 {
+                *d = -*d;
+            }
+        }
+    }
+    let levels = compensate::compensation_report(
+        &prepared.mesh,
+        &inverse.mesh,
+        &frames,
+        triangle_levels,
+        scales,
+    )?;
+    Ok(Compensated {
+        report: CompensationReport {
+            applied: true,
+            iterations: inverse.iterations,
+            last_move_mm: inverse.last_move_mm,
+            levels,
+        },
+        mesh: inverse.mesh,
+        distance: field.distance,
+    })
+}
+
+/// The compensation part of `report.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct CompensationReport {
+    /// Whether M̃ differs from M (some pattern's stitch size is not the standard one).
+    pub applied: bool,
+    pub iterations: usize,
+    pub last_move_mm: f64,
+    /// Per material level: wanted and achieved scales, areas, pattern stitch sizes.
+    pub levels: Vec<LevelCompensation>,
 }
 
 /// What a written plan folder holds.

@@ -114,6 +114,12 @@ impl CourseDirection for Vector3<f64> {
     }
 }
 
+impl CourseDirection for crate::field::Frame {
+    fn course_direction(&self) -> Vector3<f64> {
+        self.course
+    }
+}
+
 /// Options of [`inverse_geometry`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

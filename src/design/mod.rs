@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 pub use error::DesignError;
 pub use paths::{resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
 
+use crate::compensate::CompensateOptions;
 use crate::field::FieldSource;
 use crate::machine::stream::Placement;
 use crate::mesh::TriMesh;
@@ -38,6 +39,8 @@ pub struct Design {
     /// `[patterns]`: overrides merged over the pattern library (see `docs/patterns.md`).
     pub pattern_overrides: BTreeMap<String, PatternOverride>,
     pub tiling: TilingSettings,
+    /// `[compensation]`: iteration limits of the inverse geometry.
+    pub compensation: CompensateOptions,
     pub machine: MachineSettings,
 }
 
@@ -127,6 +130,8 @@ struct DesignFile {
     #[serde(default)]
     tiling: TilingSettings,
     #[serde(default)]
+    compensation: CompensateOptions,
+    #[serde(default)]
     machine: MachineSettings,
 }
 
@@ -173,6 +178,7 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
         material: file.material,
         pattern_overrides: file.patterns,
         tiling: file.tiling,
+        compensation: file.compensation,
         machine: file.machine,
     })
 }

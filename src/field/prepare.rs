@@ -2,7 +2,7 @@
 //! surface from the extremum inside them to the boundary and compute again (paper §4.1).
 
 use super::isocurves::{closing_extrema, shortest_path_to_boundary};
-use super::{distance_from, FieldError, FieldSource};
+use super::{distance_from, FieldError, FieldSource, ResolvedSource};
 use crate::mesh::{cut_along_path, Adjacency, TriMesh};
 
 /// At most this many cuts: each removes one extremum, so a garment needing more is noise.
@@ -37,6 +37,9 @@ pub struct PreparedField {
     pub origin: Vec<u32>,
     /// Whether `distance` is signed.
     pub signed: bool,
+    /// The source as resolved on `mesh` (after the cuts): what a field on a deformed copy of
+    /// `mesh` (same connectivity, e.g. the inverse geometry) is computed from.
+    pub source: ResolvedSource,
 }
 
 /// Computes the geodesic field of `source` on `mesh` and cuts the mesh until no wale curve (an
@@ -64,7 +67,7 @@ pub fn prepare_field(
         } else {
             resolved.remap(&origin, &adjacency)
         };
-        let field = distance_from(&current, &adjacency, on_mesh, signed)?;
+        let field = distance_from(&current, &adjacency, on_mesh.clone(), signed)?;
         let boundary = adjacency.boundary_vertices(current.vertex_count());
         let extrema = closing_extrema(&adjacency, &field.distance, &boundary, stitch_width_mm);
         let Some(top) = extrema.first().copied() else {
@@ -74,6 +77,7 @@ pub fn prepare_field(
                 cuts,
                 origin,
                 signed,
+                source: on_mesh,
             });
         };
         if cuts.len() >= MAX_CUTS {
