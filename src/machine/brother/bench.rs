@@ -1,0 +1,1 @@
+//! `knitd bench serial` (filled in below).
