@@ -1,0 +1,81 @@
+//! The mock's end of a pseudo-terminal: the master side, non-blocking under tokio, with the
+//! slave in raw mode from the start (so nothing is echoed or line-buffered before the host
+//! opens it), and an optional stable symlink to the slave path.
+
+use std::io;
+use std::os::fd::OwnedFd;
+use std::path::{Path, PathBuf};
+
+use nix::fcntl::{fcntl, FcntlArg, OFlag};
+use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
+use tokio::io::unix::AsyncFd;
+
+use super::MockError;
+
+/// The master side of a pty.
+pub struct Pty {
+    master: AsyncFd<OwnedFd>,
+    pub slave_path: PathBuf,
+}
+
+fn pty_err(what: &str, e: impl std::fmt::Display) -> MockError {
+    MockError::Pty {
+        detail: format!("{what}: {e}"),
+    }
+}
+
+impl Pty {
+    /// Opens a new pty (inside a tokio runtime).
+    pub fn open() -> Result<Pty, MockError> {
+        let pair = nix::pty::openpty(None, None).map_err(|e| pty_err("openpty", e))?;
+        let mut t = tcgetattr(&pair.slave).map_err(|e| pty_err("tcgetattr", e))?;
+        cfmakeraw(&mut t);
+        tcsetattr(&pair.slave, SetArg::TCSANOW, &t).map_err(|e| pty_err("tcsetattr", e))?;
+        let slave_path = nix::unistd::ttyname(&pair.slave).map_err(|e| pty_err("ttyname", e))?;
+        // The host opens the slave by path; holding it here would keep its exclusive lock.
+        drop(pair.slave);
+        let flags = fcntl(&pair.master, FcntlArg::F_GETFL).map_err(|e| pty_err("fcntl", e))?;
+        let flags = OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK;
+        fcntl(&pair.master, FcntlArg::F_SETFL(flags)).map_err(|e| pty_err("fcntl", e))?;
+        // `AsyncFd::new` is deprecated because a borrowed fd could be closed behind tokio's
+        // back; here the OwnedFd moves into the AsyncFd, so nothing else can close it, and the
+        // unsafe `register` is not available under `forbid(unsafe_code)`.
+        #[allow(deprecated)]
+        let master = AsyncFd::new(pair.master).map_err(|e| pty_err("register with tokio", e))?;
+        Ok(Pty { master, slave_path })
+    }
+
+    /// Reads what the host wrote. An error (EIO) means no host has the slave open.
+    pub async fn read(&self, buf: &mut [u8]) -> io::Result<usize> {
+        loop {
+            let mut guard = self.master.readable().await?;
+            match guard.try_io(|fd| nix::unistd::read(fd.get_ref(), buf).map_err(io::Error::from)) {
+                Ok(result) => return result,
+                Err(_would_block) => continue,
+            }
+        }
+    }
+
+    /// Writes to the host; bytes nobody reads are lost, as on a real serial line.
+    pub fn write(&self, bytes: &[u8]) {
+        let mut rest = bytes;
+        while !rest.is_empty() {
+            match nix::unistd::write(self.master.get_ref(), rest) {
+                Ok(0) | Err(_) => return,
+                Ok(n) => rest = &rest[n..],
+            }
+        }
+    }
+}
+
+/// Points `link` at `target` atomically (a temporary symlink renamed over the old one).
+pub fn relink(link: &Path, target: &Path) -> Result<(), MockError> {
+    let tmp = link.with_extension("knitd-link-tmp");
+    let _ = std::fs::remove_file(&tmp);
+    let err = |e: io::Error| MockError::Link {
+        path: link.to_path_buf(),
+        detail: e.to_string(),
+    };
+    std::os::unix::fs::symlink(target, &tmp).map_err(err)?;
+    std::fs::rename(&tmp, link).map_err(err)
+}
