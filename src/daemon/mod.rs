@@ -1,1 +1,20 @@
-//! The knitd service: design inbox, job store, workers, output spool, control API.
+//! The knitd service: design inbox, job store, planning workers, DAT spool to the Shima share,
+//! machine sessions, HTTP control API, systemd integration.
+//!
+//! Everything here is an edge of the system (files, clock, sockets, serial ports); the design
+//! pipeline and the machine driver are reached through the [`Planner`] and [`Knitter`] traits,
+//! so the service can be tested with fakes and real implementations plug in at
+//! [`backends::builtin`].
+
+pub mod config;
+pub mod error;
+pub mod fsutil;
+pub mod inbox;
+pub mod planning;
+pub mod spool;
+pub mod store;
+
+pub use config::Config;
+pub use error::DaemonError;
+pub use planning::{PlanFailure, PlanOutcome, Planner};
+pub use store::{Job, JobState, Store};

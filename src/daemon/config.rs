@@ -1,0 +1,374 @@
+//! The service configuration (`config/knitd.toml`): every option has a default, so an empty file
+//! is a valid configuration and a config file only needs to name what differs.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::error::DaemonError;
+
+/// The whole `knitd.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    pub paths: PathsConfig,
+    pub inbox: InboxConfig,
+    pub planning: PlanningConfig,
+    pub share: ShareConfig,
+    pub api: ApiConfig,
+    pub log: LogConfig,
+    /// The machines this daemon drives (`[[machine]]` tables).
+    #[serde(rename = "machine")]
+    pub machines: Vec<MachineConfig>,
+}
+
+/// Folders.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PathsConfig {
+    /// Designers drop design folders here.
+    pub inbox: PathBuf,
+    /// The daemon's own state: job store, claimed designs, cursors, DAT spool.
+    pub state: PathBuf,
+    /// One folder per job with the plan outputs.
+    pub output: PathBuf,
+    /// Designs that failed, untouched, each with an `error.txt`.
+    pub failed: PathBuf,
+}
+
+/// How the inbox is watched.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InboxConfig {
+    /// `notify` (inotify, local disks) or `poll` (network shares, where inotify misses writes
+    /// made by other hosts).
+    pub watch: WatchMode,
+    /// Rescan interval; in `notify` mode a safety net for missed events.
+    pub poll_seconds: f64,
+    /// A folder with a `design.toml` is taken once nothing in it has changed for this long
+    /// (a `.ready` marker file skips the wait).
+    pub settle_seconds: f64,
+}
+
+/// Inbox watching strategy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WatchMode {
+    Notify,
+    Poll,
+}
+
+/// Planning workers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlanningConfig {
+    /// Designs planned at the same time (each in its own worker thread).
+    pub workers: usize,
+    /// A design whose planning was cut short (daemon killed) this many times is failed
+    /// instead of planned again, so one poisonous design cannot crash-loop the service.
+    pub max_attempts: u32,
+}
+
+/// Delivery of DAT files to the Shima share.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ShareConfig {
+    /// The Shima share folder (a mount point); `None` disables DAT delivery.
+    pub dir: Option<PathBuf>,
+    /// First retry delay after a failed delivery; doubles on each failure.
+    pub retry_initial_seconds: f64,
+    /// Upper bound of the retry delay.
+    pub retry_max_seconds: f64,
+}
+
+/// The HTTP control API.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ApiConfig {
+    /// Listen address. Anything other than a loopback address requires `token`.
+    pub listen: SocketAddr,
+    /// Bearer token required on every request when set.
+    pub token: Option<String>,
+}
+
+/// Logging.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LogConfig {
+    /// `text` (human) or `json` (one object per line, for journald/log shippers).
+    pub format: LogFormat,
+}
+
+/// Log output format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LogFormat {
+    Text,
+    Json,
+}
+
+/// One machine.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MachineConfig {
+    /// Name used by the API and `knitd ctl` (`--machine`).
+    pub name: String,
+    /// Machine profile (`config/machines.toml`), e.g. `kh868`.
+    #[serde(default = "default_profile")]
+    pub profile: String,
+    /// Serial device (e.g. `/dev/kh868`) or `mock` for the built-in mock machine.
+    pub port: String,
+}
+
+fn default_profile() -> String {
+    "kh868".to_string()
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            paths: PathsConfig::default(),
+            inbox: InboxConfig::default(),
+            planning: PlanningConfig::default(),
+            share: ShareConfig::default(),
+            api: ApiConfig::default(),
+            log: LogConfig::default(),
+            machines: Vec::new(),
+        }
+    }
+}
+
+impl Default for PathsConfig {
+    fn default() -> Self {
+        PathsConfig {
+            inbox: PathBuf::from("/srv/knitd/inbox"),
+            state: PathBuf::from("/var/lib/knitd"),
+            output: PathBuf::from("/srv/knitd/output"),
+            failed: PathBuf::from("/srv/knitd/failed"),
+        }
+    }
+}
+
+impl Default for InboxConfig {
+    fn default() -> Self {
+        InboxConfig {
+            watch: WatchMode::Notify,
+            poll_seconds: 2.0,
+            settle_seconds: 5.0,
+        }
+    }
+}
+
+impl Default for PlanningConfig {
+    fn default() -> Self {
+        PlanningConfig {
+            workers: 1,
+            max_attempts: 3,
+        }
+    }
+}
+
+impl Default for ShareConfig {
+    fn default() -> Self {
+        ShareConfig {
+            dir: None,
+            retry_initial_seconds: 2.0,
+            retry_max_seconds: 300.0,
+        }
+    }
+}
+
+impl Default for ApiConfig {
+    fn default() -> Self {
+        ApiConfig {
+            listen: SocketAddr::from(([127, 0, 0, 1], 7878)),
+            token: None,
+        }
+    }
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        LogConfig {
+            format: LogFormat::Text,
+        }
+    }
+}
+
+impl Config {
+    /// Reads and validates a config file. Relative paths in it are taken relative to the
+    /// file's folder, so a config can travel with its folders (as `knitd demo` does).
+    pub fn load(path: &Path) -> Result<Config, DaemonError> {
+        let text = std::fs::read_to_string(path).map_err(|source| DaemonError::ConfigRead {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Config::parse(&text, path, base)
+    }
+
+    /// Parses config text; `origin` names it in errors, `base` anchors relative paths.
+    pub fn parse(text: &str, origin: &Path, base: &Path) -> Result<Config, DaemonError> {
+        let mut config: Config = toml::from_str(text).map_err(|e| DaemonError::ConfigParse {
+            path: origin.to_path_buf(),
+            line: e
+                .span()
+                .map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1),
+            message: e.message().to_string(),
+        })?;
+        config.anchor_paths(base);
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    fn anchor_paths(&mut self, base: &Path) {
+        let anchor = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        anchor(&mut self.paths.inbox);
+        anchor(&mut self.paths.state);
+        anchor(&mut self.paths.output);
+        anchor(&mut self.paths.failed);
+        if let Some(dir) = self.share.dir.as_mut() {
+            anchor(dir);
+        }
+    }
+
+    fn validate(&self, origin: &Path) -> Result<(), DaemonError> {
+        let invalid = |message: String| DaemonError::ConfigInvalid {
+            path: origin.to_path_buf(),
+            message,
+        };
+        if self.planning.workers == 0 {
+            return Err(invalid("planning.workers must be at least 1".into()));
+        }
+        if self.planning.max_attempts == 0 {
+            return Err(invalid("planning.max_attempts must be at least 1".into()));
+        }
+        for (name, value) in [
+            ("inbox.poll_seconds", self.inbox.poll_seconds),
+            ("inbox.settle_seconds", self.inbox.settle_seconds),
+            ("share.retry_initial_seconds", self.share.retry_initial_seconds),
+            ("share.retry_max_seconds", self.share.retry_max_seconds),
+        ] {
+            if !(value.is_finite() && value >= 0.0) {
+                return Err(invalid(format!("{name} must be a non-negative number")));
+            }
+        }
+        if self.inbox.poll_seconds < 0.05 {
+            return Err(invalid("inbox.poll_seconds must be at least 0.05".into()));
+        }
+        let mut seen = std::collections::HashSet::new();
+        for m in &self.machines {
+            if m.name.is_empty() || !m.name.chars().all(is_name_char) {
+                return Err(invalid(format!(
+                    "machine name {:?} may only use letters, digits, '-', '_' and '.'",
+                    m.name
+                )));
+            }
+            if !seen.insert(&m.name) {
+                return Err(invalid(format!("machine {:?} is defined twice", m.name)));
+            }
+        }
+        if !self.api.listen.ip().is_loopback() && self.api.token.as_deref().unwrap_or("").is_empty()
+        {
+            return Err(DaemonError::TokenRequired {
+                listen: self.api.listen,
+            });
+        }
+        Ok(())
+    }
+
+    /// The SQLite job store.
+    pub fn store_path(&self) -> PathBuf {
+        self.paths.state.join("jobs.sqlite")
+    }
+
+    /// Claimed designs and per-job state (cursor files).
+    pub fn jobs_dir(&self) -> PathBuf {
+        self.paths.state.join("jobs")
+    }
+
+    /// DAT files waiting for the share.
+    pub fn spool_dir(&self) -> PathBuf {
+        self.paths.state.join("spool")
+    }
+
+    /// Looks a machine up by name.
+    pub fn machine(&self, name: &str) -> Option<&MachineConfig> {
+        self.machines.iter().find(|m| m.name == name)
+    }
+}
+
+/// Characters allowed in machine names and job ids (safe in paths and URLs).
+pub fn is_name_char(c: char) -> bool {
+    c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.')
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_gives_the_defaults() {
+        let config = Config::parse("", Path::new("k.toml"), Path::new("/base")).unwrap();
+        assert_eq!(config.api.listen, SocketAddr::from(([127, 0, 0, 1], 7878)));
+        assert_eq!(config.planning.workers, 1);
+        assert_eq!(config.inbox.watch, WatchMode::Notify);
+        assert_eq!(config.paths.inbox, PathBuf::from("/srv/knitd/inbox"));
+    }
+
+    #[test]
+    fn the_bundled_config_parses_and_matches_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/knitd.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let config = Config::parse(&text, &path, Path::new("/")).unwrap();
+        let mut expected = Config::default();
+        expected.machines.push(MachineConfig {
+            name: "kh868".into(),
+            profile: "kh868".into(),
+            port: "/dev/kh868".into(),
+        });
+        assert_eq!(config, expected);
+    }
+
+    #[test]
+    fn relative_paths_are_anchored_at_the_config_folder() {
+        let text = "[paths]\ninbox = \"in\"\n[share]\ndir = \"share\"\n";
+        let config = Config::parse(text, Path::new("k.toml"), Path::new("/demo")).unwrap();
+        assert_eq!(config.paths.inbox, PathBuf::from("/demo/in"));
+        assert_eq!(config.share.dir, Some(PathBuf::from("/demo/share")));
+    }
+
+    #[test]
+    fn unknown_option_is_an_error_with_its_line() {
+        let text = "[inbox]\nsettle_seconds = 1\nsettle_secs = 2\n";
+        let err = Config::parse(text, Path::new("k.toml"), Path::new("/")).unwrap_err();
+        match err {
+            DaemonError::ConfigParse { line, message, .. } => {
+                assert_eq!(line, Some(3));
+                assert!(message.contains("settle_secs"), "{message}");
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+
+    #[test]
+    fn non_loopback_listen_requires_a_token() {
+        let text = "[api]\nlisten = \"0.0.0.0:7878\"\n";
+        let err = Config::parse(text, Path::new("k.toml"), Path::new("/")).unwrap_err();
+        assert!(matches!(err, DaemonError::TokenRequired { .. }));
+        let text = "[api]\nlisten = \"0.0.0.0:7878\"\ntoken = \"s3cret\"\n";
+        assert!(Config::parse(text, Path::new("k.toml"), Path::new("/")).is_ok());
+    }
+
+    #[test]
+    fn duplicate_machine_names_are_rejected() {
+        let text = "[[machine]]\nname = \"a\"\nport = \"mock\"\n[[machine]]\nname = \"a\"\nport = \"mock\"\n";
+        let err = Config::parse(text, Path::new("k.toml"), Path::new("/")).unwrap_err();
+        assert!(matches!(err, DaemonError::ConfigInvalid { .. }));
+    }
+}
