@@ -6,13 +6,18 @@
 //! so the service can be tested with fakes and real implementations plug in at
 //! [`backends::builtin`].
 
+pub mod api;
+pub mod client;
 pub mod config;
 pub mod error;
 pub mod fsutil;
 pub mod inbox;
+pub mod knitting;
 pub mod planning;
+pub mod service;
 pub mod spool;
 pub mod store;
+pub mod systemd;
 
 pub use config::Config;
 pub use error::DaemonError;

@@ -1,0 +1,256 @@
+//! The HTTP control API (axum). JSON in and out; errors are `{"error": …, "help": …}` with a
+//! 4xx/5xx status. When a token is configured, every request needs
+//! `Authorization: Bearer <token>`. See docs/daemon.md for the reference.
+
+use std::collections::BTreeMap;
+use std::convert::Infallible;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::extract::{Path, Query, Request, State};
+use axum::http::{header, StatusCode};
+use axum::middleware::{self, Next};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use futures::Stream;
+use serde::{Deserialize, Serialize};
+use tokio::sync::broadcast;
+
+use crate::machine::control::OperatorCommand;
+
+use super::error::DaemonError;
+use super::knitting::{DaemonEvent, MachineHub, MachineView};
+use super::store::{Delivery, Job, Store};
+
+/// What the handlers share.
+#[derive(Clone)]
+pub struct ApiState {
+    pub store: Arc<Store>,
+    pub hub: Arc<MachineHub>,
+    pub events: broadcast::Sender<DaemonEvent>,
+    pub token: Option<String>,
+}
+
+/// `GET /v1/status`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusView {
+    pub version: String,
+    /// Number of jobs per state.
+    pub jobs: BTreeMap<String, u64>,
+    /// DAT files not yet on the share.
+    pub spool_backlog: Vec<Delivery>,
+    pub machines: Vec<MachineView>,
+}
+
+/// `GET /v1/jobs/{id}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobDetail {
+    #[serde(flatten)]
+    pub job: Job,
+    /// The plan's `report.json`, when planned.
+    pub report: Option<serde_json::Value>,
+    pub deliveries: Vec<Delivery>,
+}
+
+/// `POST /v1/jobs/{id}/knit` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KnitBody {
+    pub machine: String,
+    /// Resume at the saved cursor without asking (default false: the operator confirms).
+    #[serde(default)]
+    pub auto_confirm: bool,
+}
+
+/// Error body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorBody {
+    pub error: String,
+    pub help: Option<String>,
+}
+
+/// `GET /v1/events` query.
+#[derive(Debug, Deserialize)]
+pub struct EventsQuery {
+    /// Only events of this job.
+    pub job: Option<String>,
+}
+
+struct ApiError(StatusCode, DaemonError);
+
+impl From<DaemonError> for ApiError {
+    fn from(e: DaemonError) -> Self {
+        let status = match &e {
+            DaemonError::NoSuchJob { .. } | DaemonError::NoSuchMachine { .. } => StatusCode::NOT_FOUND,
+            DaemonError::WrongState { .. }
+            | DaemonError::MachineBusy { .. }
+            | DaemonError::NotRunning { .. } => StatusCode::CONFLICT,
+            _ => StatusCode::INTERNAL_SERVER_ERROR,
+        };
+        ApiError(status, e)
+    }
+}
+
+impl IntoResponse for ApiError {
+    fn into_response(self) -> Response {
+        use miette::Diagnostic;
+        let body = ErrorBody {
+            error: self.1.to_string(),
+            help: self.1.help().map(|h| h.to_string()),
+        };
+        (self.0, Json(body)).into_response()
+    }
+}
+
+/// The router with every endpoint.
+pub fn router(state: ApiState) -> Router {
+    Router::new()
+        .route("/v1/status", get(status))
+        .route("/v1/jobs", get(jobs))
+        .route("/v1/jobs/{id}", get(job))
+        .route("/v1/jobs/{id}/knit", post(knit))
+        .route("/v1/jobs/{id}/command", post(command))
+        .route("/v1/machines", get(machines))
+        .route("/v1/events", get(events))
+        .layer(middleware::from_fn_with_state(state.clone(), auth))
+        .with_state(state)
+}
+
+/// Constant-time comparison, so the token cannot be guessed byte by byte from timings.
+fn same_secret(a: &[u8], b: &[u8]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+async fn auth(State(state): State<ApiState>, request: Request, next: Next) -> Response {
+    if let Some(token) = state.token.as_deref() {
+        let given = request
+            .headers()
+            .get(header::AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "));
+        if !given.is_some_and(|g| same_secret(g.as_bytes(), token.as_bytes())) {
+            let body = ErrorBody {
+                error: "missing or wrong bearer token".into(),
+                help: Some("pass the [api] token of the config: `knitd ctl --token …` or KNITD_TOKEN".into()),
+            };
+            return (
+                StatusCode::UNAUTHORIZED,
+                [(header::WWW_AUTHENTICATE, "Bearer")],
+                Json(body),
+            )
+                .into_response();
+        }
+    }
+    next.run(request).await
+}
+
+async fn status(State(s): State<ApiState>) -> Result<Json<StatusView>, ApiError> {
+    let jobs = s
+        .store
+        .counts()?
+        .into_iter()
+        .map(|(state, n)| (state.to_string(), n))
+        .collect();
+    Ok(Json(StatusView {
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        jobs,
+        spool_backlog: s.store.pending_deliveries(None)?,
+        machines: s.hub.machines(),
+    }))
+}
+
+async fn jobs(State(s): State<ApiState>) -> Result<Json<Vec<Job>>, ApiError> {
+    Ok(Json(s.store.jobs()?))
+}
+
+async fn job(State(s): State<ApiState>, Path(id): Path<String>) -> Result<Json<JobDetail>, ApiError> {
+    let job = s.store.job(&id)?;
+    let report = std::fs::read(job.out_dir.join("report.json"))
+        .ok()
+        .and_then(|bytes| serde_json::from_slice(&bytes).ok());
+    let deliveries = s.store.deliveries_of(&id)?;
+    Ok(Json(JobDetail {
+        job,
+        report,
+        deliveries,
+    }))
+}
+
+async fn knit(
+    State(s): State<ApiState>,
+    Path(id): Path<String>,
+    Json(body): Json<KnitBody>,
+) -> Result<(StatusCode, Json<Job>), ApiError> {
+    s.hub.start(&id, &body.machine, body.auto_confirm)?;
+    Ok((StatusCode::ACCEPTED, Json(s.store.job(&id)?)))
+}
+
+async fn command(
+    State(s): State<ApiState>,
+    Path(id): Path<String>,
+    Json(cmd): Json<OperatorCommand>,
+) -> Result<(StatusCode, Json<Job>), ApiError> {
+    s.hub.command(&id, cmd).await?;
+    Ok((StatusCode::ACCEPTED, Json(s.store.job(&id)?)))
+}
+
+async fn machines(State(s): State<ApiState>) -> Json<Vec<MachineView>> {
+    Json(s.hub.machines())
+}
+
+fn event_job(ev: &DaemonEvent) -> &str {
+    match ev {
+        DaemonEvent::Job { job_id, .. }
+        | DaemonEvent::Knit { job_id, .. }
+        | DaemonEvent::Delivery { job_id, .. } => job_id,
+    }
+}
+
+fn event_name(ev: &DaemonEvent) -> &'static str {
+    match ev {
+        DaemonEvent::Job { .. } => "job",
+        DaemonEvent::Knit { .. } => "knit",
+        DaemonEvent::Delivery { .. } => "delivery",
+    }
+}
+
+async fn events(
+    State(s): State<ApiState>,
+    Query(q): Query<EventsQuery>,
+) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
+    let rx = s.events.subscribe();
+    let stream = futures::stream::unfold((rx, q.job), |(mut rx, filter)| async move {
+        loop {
+            match rx.recv().await {
+                Ok(ev) => {
+                    if filter.as_deref().is_some_and(|f| f != event_job(&ev)) {
+                        continue;
+                    }
+                    let data = serde_json::to_string(&ev).unwrap_or_else(|_| "{}".into());
+                    let sse = Event::default().event(event_name(&ev)).data(data);
+                    return Some((Ok(sse), (rx, filter)));
+                }
+                Err(broadcast::error::RecvError::Lagged(n)) => {
+                    let sse = Event::default().event("lagged").data(n.to_string());
+                    return Some((Ok(sse), (rx, filter)));
+                }
+                Err(broadcast::error::RecvError::Closed) => return None,
+            }
+        }
+    });
+    Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn secrets_compare_exactly() {
+        assert!(same_secret(b"abc", b"abc"));
+        assert!(!same_secret(b"abc", b"abd"));
+        assert!(!same_secret(b"abc", b"abcd"));
+        assert!(!same_secret(b"", b"a"));
+    }
+}
