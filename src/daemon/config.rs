@@ -204,7 +204,10 @@ impl Config {
             path: path.to_path_buf(),
             source,
         })?;
-        let base = path.parent().unwrap_or(Path::new("."));
+        // Anchor at the absolute folder of the file, so the daemon does not depend on its
+        // working directory.
+        let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+        let base = absolute.parent().unwrap_or(Path::new("/"));
         Config::parse(&text, path, base)
     }
 
@@ -295,6 +298,12 @@ impl Config {
     /// DAT files waiting for the share.
     pub fn spool_dir(&self) -> PathBuf {
         self.paths.state.join("spool")
+    }
+
+    /// The address the running API really listens on (written at start; differs from
+    /// `api.listen` when that asks for port 0).
+    pub fn api_addr_file(&self) -> PathBuf {
+        self.paths.state.join("api.addr")
     }
 
     /// Looks a machine up by name.

@@ -7,6 +7,7 @@
 //! [`backends::builtin`].
 
 pub mod api;
+pub mod backends;
 pub mod client;
 pub mod config;
 pub mod error;
@@ -23,3 +24,5 @@ pub use config::Config;
 pub use error::DaemonError;
 pub use planning::{PlanFailure, PlanOutcome, Planner};
 pub use store::{Job, JobState, Store};
+pub use knitting::{DaemonEvent, KnitRequest, KnitResult, Knitter};
+pub use service::{start, Backends, RunningService};

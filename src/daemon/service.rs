@@ -123,6 +123,9 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
         listen: config.api.listen,
         source,
     })?;
+    let addr_file = config.api_addr_file();
+    crate::atomic::write_atomic(&addr_file, format!("{addr}\n").as_bytes())
+        .map_err(|e| DaemonError::io("write", &addr_file, e))?;
     let router = api::router(ApiState {
         store: Arc::clone(&store),
         hub: Arc::clone(&hub),
