@@ -154,7 +154,9 @@ async fn execute(client: &ApiClient, command: CtlCommand, json: bool) -> Result<
     let operator = match &command {
         CtlCommand::Pause { id } => Some(op(id, OperatorCommand::Pause)),
         CtlCommand::Resume { id } => Some(op(id, OperatorCommand::Resume)),
-        CtlCommand::Back { id, courses } => Some(op(id, OperatorCommand::Back { courses: *courses })),
+        CtlCommand::Back { id, courses } => {
+            Some(op(id, OperatorCommand::Back { courses: *courses }))
+        }
         CtlCommand::Jump { id, course } => Some(op(id, OperatorCommand::Jump { course: *course })),
         CtlCommand::Step { id } => Some(op(id, OperatorCommand::Step)),
         CtlCommand::Confirm { id } => Some(op(id, OperatorCommand::ConfirmResume)),
@@ -360,7 +362,10 @@ fn print_jobs(jobs: &[Job]) {
         return;
     }
     let width = jobs.iter().map(|j| j.id.len()).max().unwrap_or(2).max(2);
-    println!("{:width$}  {:11}  {:10}  PROGRESS", "ID", "STATE", "MACHINE");
+    println!(
+        "{:width$}  {:11}  {:10}  PROGRESS",
+        "ID", "STATE", "MACHINE"
+    );
     for j in jobs {
         println!(
             "{:width$}  {:11}  {:10}  {}",
@@ -405,7 +410,10 @@ fn print_job(d: &JobDetail) {
             "DAT {}: {}",
             del.file_name,
             if del.delivered {
-                format!("on the share since {}", del.delivered_at.as_deref().unwrap_or("?"))
+                format!(
+                    "on the share since {}",
+                    del.delivered_at.as_deref().unwrap_or("?")
+                )
             } else {
                 format!(
                     "waiting in the spool ({} attempts{})",

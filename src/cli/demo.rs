@@ -1,9 +1,236 @@
-//! `knitd demo`.
+//! `knitd demo`: the whole service end to end on the bundled default design — daemon with a
+//! config in a folder, mock machine on a pseudo-terminal, inbox → plan → knit → DAT on a share.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use crate::daemon::config::Config;
+use crate::daemon::store::{Job, JobState};
+use crate::daemon::{backends, fsutil, service, RunningService};
 
 /// Options of `knitd demo`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Folder for the demo's config, inbox, state, outputs and share (default: a new
+    /// temporary folder, kept afterwards so you can look at it).
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
+    /// Design folder to drop into the inbox.
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/default"))]
+    pub design: PathBuf,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 600.0)]
+    pub timeout: f64,
+}
 
-pub fn run(_args: Args) -> miette::Result<()> {
-    Err(miette::miette!("`knitd demo` is not built yet"))
+/// The demo's config: everything inside the demo folder, the API on a free loopback port.
+pub const DEMO_CONFIG: &str = r#"# knitd demo configuration (see config/knitd.toml for every option)
+[paths]
+inbox = "inbox"
+state = "state"
+output = "output"
+failed = "failed"
+
+[inbox]
+watch = "notify"
+poll_seconds = 0.2
+settle_seconds = 1.0
+
+[share]
+dir = "share"
+retry_initial_seconds = 0.5
+
+[api]
+listen = "127.0.0.1:0"
+
+[[machine]]
+name = "mock"
+profile = "kh868"
+port = "mock"
+"#;
+
+pub fn run(args: Args) -> miette::Result<()> {
+    if !args.design.join("design.toml").is_file() {
+        return Err(miette::miette!(
+            help = "pass a design folder with --design <folder>",
+            "no design at {} (expected a design.toml there)",
+            args.design.display()
+        ));
+    }
+    let dir = match &args.dir {
+        Some(d) => {
+            std::fs::create_dir_all(d)
+                .map_err(|e| miette::miette!("cannot create {}: {e}", d.display()))?;
+            d.clone()
+        }
+        None => tempfile::Builder::new()
+            .prefix("knitd-demo-")
+            .tempdir()
+            .map_err(|e| miette::miette!("cannot create a temporary folder: {e}"))?
+            .keep(),
+    };
+    let dir = std::path::absolute(&dir).unwrap_or(dir);
+    let config_path = dir.join("knitd.toml");
+    crate::atomic::write_atomic(&config_path, DEMO_CONFIG.as_bytes())
+        .map_err(|e| miette::miette!("cannot write {}: {e}", config_path.display()))?;
+    let config = Config::load(&config_path)?;
+    if let Some(share) = &config.share.dir {
+        // The demo's share is a plain folder (a real share is mounted, never created).
+        std::fs::create_dir_all(share)
+            .map_err(|e| miette::miette!("cannot create {}: {e}", share.display()))?;
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| miette::miette!("cannot start the async runtime: {e}"))?;
+    let deadline = Instant::now() + Duration::from_secs_f64(args.timeout.max(1.0));
+    let result = runtime.block_on(async {
+        let svc = service::start(config, backends::builtin()).await?;
+        let outcome = drive(&svc, &args.design, &dir, deadline).await;
+        svc.stop().await;
+        outcome
+    });
+    runtime.shutdown_timeout(Duration::from_secs(2));
+    result
+}
+
+async fn drive(
+    svc: &RunningService,
+    design: &Path,
+    dir: &Path,
+    deadline: Instant,
+) -> miette::Result<()> {
+    println!("knitd demo in {}", dir.display());
+    println!("  config        {}", dir.join("knitd.toml").display());
+    println!(
+        "  control API   http://{} (try `knitd ctl --config {} status`)",
+        svc.addr,
+        dir.join("knitd.toml").display()
+    );
+    let name = design
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "default".into());
+    let inbox = &svc.config.paths.inbox;
+    // A demo folder used before keeps its old jobs: only a job created by this run counts.
+    let old: Vec<String> = svc.store.jobs()?.into_iter().map(|j| j.id).collect();
+    // Copy under a hidden name, then rename: the inbox never shows half a design.
+    let staging = inbox.join(format!(".{name}.copying"));
+    fsutil::copy_dir(design, &staging)
+        .map_err(|e| miette::miette!("cannot copy {} into the inbox: {e}", design.display()))?;
+    std::fs::write(staging.join(crate::daemon::inbox::READY_MARKER), b"")
+        .map_err(|e| miette::miette!("cannot write the .ready marker: {e}"))?;
+    crate::atomic::rename_durable(&staging, &inbox.join(&name))
+        .map_err(|e| miette::miette!("cannot drop the design into the inbox: {e}"))?;
+    println!(
+        "  dropped       {} → {}",
+        design.display(),
+        inbox.join(&name).display()
+    );
+
+    let job = wait_job(svc, deadline, |jobs| {
+        jobs.iter()
+            .find(|j| {
+                j.name == name
+                    && !old.contains(&j.id)
+                    && matches!(j.state, JobState::Planned | JobState::Failed)
+            })
+            .cloned()
+    })
+    .await?;
+    if job.state == JobState::Failed {
+        let error_txt = job.failed_dir.as_ref().map(|d| d.join("error.txt"));
+        let text = error_txt
+            .as_ref()
+            .and_then(|p| std::fs::read_to_string(p).ok())
+            .unwrap_or_default();
+        return Err(miette::miette!(
+            help = "see the error.txt above; the design is in the failed folder",
+            "planning failed for job {}\n{text}",
+            job.id
+        ));
+    }
+    println!("  job           {}", job.id);
+    println!("  plan folder   {}", job.out_dir.display());
+    for o in &job.outputs {
+        println!("    {}", o.display());
+    }
+    for s in &job.stages {
+        println!("    stage {:12} {:8.3} s", s.stage, s.seconds);
+    }
+
+    svc.hub.start(&job.id, "mock", true)?;
+    let id = job.id.clone();
+    let knitted = wait_job(svc, deadline, |jobs| {
+        jobs.iter()
+            .find(|j| {
+                j.id == id
+                    && matches!(
+                        j.state,
+                        JobState::Done | JobState::Interrupted | JobState::Cancelled
+                    )
+            })
+            .cloned()
+    })
+    .await?;
+    if knitted.state != JobState::Done {
+        return Err(miette::miette!(
+            "knitting on the mock machine ended {}: {}",
+            knitted.state,
+            knitted.error.unwrap_or_default()
+        ));
+    }
+    println!(
+        "  knitted       on the mock machine (pseudo-terminal), last pass {} (course {})",
+        knitted.cursor_pass.map_or("-".into(), |p| p.to_string()),
+        knitted.cursor_course.map_or("-".into(), |c| c.to_string())
+    );
+
+    if knitted.dat.is_some() {
+        loop {
+            let deliveries = svc.store.deliveries_of(&id)?;
+            if let Some(d) = deliveries.iter().find(|d| d.delivered) {
+                let on_share = svc
+                    .config
+                    .share
+                    .dir
+                    .as_ref()
+                    .map(|s| s.join(&d.file_name))
+                    .unwrap_or_default();
+                println!(
+                    "  DAT on share  {} ({} bytes, CRC-64 {})",
+                    on_share.display(),
+                    d.size,
+                    d.checksum
+                );
+                break;
+            }
+            if Instant::now() >= deadline {
+                return Err(miette::miette!(
+                    "the DAT file did not reach the share in time"
+                ));
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    } else {
+        println!("  DAT           none (the design does not target a Shima machine)");
+    }
+    println!("  job store     {}", svc.config.store_path().display());
+    Ok(())
+}
+
+async fn wait_job(
+    svc: &RunningService,
+    deadline: Instant,
+    pick: impl Fn(&[Job]) -> Option<Job>,
+) -> miette::Result<Job> {
+    loop {
+        if let Some(job) = pick(&svc.store.jobs()?) {
+            return Ok(job);
+        }
+        if Instant::now() >= deadline {
+            return Err(miette::miette!("the demo timed out"));
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
 }

@@ -82,7 +82,9 @@ struct ApiError(StatusCode, DaemonError);
 impl From<DaemonError> for ApiError {
     fn from(e: DaemonError) -> Self {
         let status = match &e {
-            DaemonError::NoSuchJob { .. } | DaemonError::NoSuchMachine { .. } => StatusCode::NOT_FOUND,
+            DaemonError::NoSuchJob { .. } | DaemonError::NoSuchMachine { .. } => {
+                StatusCode::NOT_FOUND
+            }
             DaemonError::WrongState { .. }
             | DaemonError::MachineBusy { .. }
             | DaemonError::NotRunning { .. } => StatusCode::CONFLICT,
@@ -132,7 +134,10 @@ async fn auth(State(state): State<ApiState>, request: Request, next: Next) -> Re
         if !given.is_some_and(|g| same_secret(g.as_bytes(), token.as_bytes())) {
             let body = ErrorBody {
                 error: "missing or wrong bearer token".into(),
-                help: Some("pass the [api] token of the config: `knitd ctl --token …` or KNITD_TOKEN".into()),
+                help: Some(
+                    "pass the [api] token of the config: `knitd ctl --token …` or KNITD_TOKEN"
+                        .into(),
+                ),
             };
             return (
                 StatusCode::UNAUTHORIZED,
@@ -164,7 +169,10 @@ async fn jobs(State(s): State<ApiState>) -> Result<Json<Vec<Job>>, ApiError> {
     Ok(Json(s.store.jobs()?))
 }
 
-async fn job(State(s): State<ApiState>, Path(id): Path<String>) -> Result<Json<JobDetail>, ApiError> {
+async fn job(
+    State(s): State<ApiState>,
+    Path(id): Path<String>,
+) -> Result<Json<JobDetail>, ApiError> {
     let job = s.store.job(&id)?;
     let report = std::fs::read(job.out_dir.join("report.json"))
         .ok()

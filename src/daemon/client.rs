@@ -61,7 +61,14 @@ impl ApiClient {
         method: &str,
         path: &str,
         body: Option<Vec<u8>>,
-    ) -> Result<(hyper::StatusCode, hyper::body::Incoming, tokio::task::JoinHandle<()>), DaemonError> {
+    ) -> Result<
+        (
+            hyper::StatusCode,
+            hyper::body::Incoming,
+            tokio::task::JoinHandle<()>,
+        ),
+        DaemonError,
+    > {
         let stream = TcpStream::connect(self.addr)
             .await
             .map_err(|e| client_err(format!("cannot connect to {}: {e}", self.addr)))?;
@@ -113,7 +120,8 @@ impl ApiClient {
                 hint,
             });
         }
-        serde_json::from_slice(&bytes).map_err(|e| client_err(format!("bad JSON from the API: {e}")))
+        serde_json::from_slice(&bytes)
+            .map_err(|e| client_err(format!("bad JSON from the API: {e}")))
     }
 
     /// Sends a request and decodes a 2xx answer.
@@ -124,7 +132,8 @@ impl ApiClient {
         body: Option<&impl Serialize>,
     ) -> Result<T, DaemonError> {
         let value = self.request_raw(method, path, body).await?;
-        serde_json::from_value(value).map_err(|e| client_err(format!("unexpected JSON from the API: {e}")))
+        serde_json::from_value(value)
+            .map_err(|e| client_err(format!("unexpected JSON from the API: {e}")))
     }
 
     /// `GET` decoded.

@@ -254,7 +254,10 @@ impl Config {
         for (name, value) in [
             ("inbox.poll_seconds", self.inbox.poll_seconds),
             ("inbox.settle_seconds", self.inbox.settle_seconds),
-            ("share.retry_initial_seconds", self.share.retry_initial_seconds),
+            (
+                "share.retry_initial_seconds",
+                self.share.retry_initial_seconds,
+            ),
             ("share.retry_max_seconds", self.share.retry_max_seconds),
         ] {
             if !(value.is_finite() && value >= 0.0) {

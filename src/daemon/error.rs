@@ -33,7 +33,10 @@ pub enum DaemonError {
     },
 
     #[error("{path}: {message}")]
-    #[diagnostic(code(knitd::daemon::config_invalid), help("fix the value in the config file"))]
+    #[diagnostic(
+        code(knitd::daemon::config_invalid),
+        help("fix the value in the config file")
+    )]
     ConfigInvalid { path: PathBuf, message: String },
 
     #[error("the control API would listen on {listen}, which is not a loopback address, without a token")]
@@ -46,7 +49,9 @@ pub enum DaemonError {
     #[error("cannot {action} {path}")]
     #[diagnostic(
         code(knitd::daemon::io),
-        help("check that the folder exists, is on a mounted disk, and is writable by the knitd user")
+        help(
+            "check that the folder exists, is on a mounted disk, and is writable by the knitd user"
+        )
     )]
     Io {
         action: &'static str,
@@ -124,7 +129,9 @@ pub enum DaemonError {
     #[error("control API request failed: {message}")]
     #[diagnostic(
         code(knitd::daemon::client),
-        help("is `knitd serve` running, and are --url / --token (or KNITD_URL / KNITD_TOKEN) right?")
+        help(
+            "is `knitd serve` running, and are --url / --token (or KNITD_URL / KNITD_TOKEN) right?"
+        )
     )]
     Client { message: String },
 
@@ -138,7 +145,11 @@ pub enum DaemonError {
 }
 
 impl DaemonError {
-    pub(crate) fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub(crate) fn io(
+        action: &'static str,
+        path: impl Into<PathBuf>,
+        source: std::io::Error,
+    ) -> Self {
         DaemonError::Io {
             action,
             path: path.into(),

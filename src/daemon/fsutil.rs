@@ -152,7 +152,13 @@ pub fn hostname() -> String {
 pub fn safe_name(name: &str) -> String {
     let cleaned: String = name
         .chars()
-        .map(|c| if super::config::is_name_char(c) { c } else { '_' })
+        .map(|c| {
+            if super::config::is_name_char(c) {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     let trimmed = cleaned.trim_start_matches('.');
     if trimmed.is_empty() {

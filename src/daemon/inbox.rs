@@ -57,8 +57,8 @@ impl Inbox {
     /// Lists the designs that are complete at `now`. Folders still changing are remembered
     /// with their fingerprint; hidden names (`.…`) and loose files are ignored.
     pub fn scan(&mut self, now: Instant) -> Result<Vec<ReadyDesign>, DaemonError> {
-        let entries = fs::read_dir(&self.dir)
-            .map_err(|e| DaemonError::io("read the inbox", &self.dir, e))?;
+        let entries =
+            fs::read_dir(&self.dir).map_err(|e| DaemonError::io("read the inbox", &self.dir, e))?;
         let mut ready = Vec::new();
         let mut present = Vec::new();
         for entry in entries {
@@ -80,7 +80,9 @@ impl Inbox {
                 continue;
             }
             // A folder vanishing or changing under us is normal while it is being copied.
-            let Ok(fp) = fsutil::fingerprint(&path) else { continue };
+            let Ok(fp) = fsutil::fingerprint(&path) else {
+                continue;
+            };
             match self.seen.get(&name) {
                 Some((old, since)) if *old == fp => {
                     if now.saturating_duration_since(*since) >= self.settle {
@@ -114,8 +116,8 @@ pub struct Claimer {
 
 impl Claimer {
     pub fn new(inbox: &Path, jobs_dir: &Path, output_dir: &Path) -> Claimer {
-        let (_, tag) = fsutil::checksum(jobs_dir.to_string_lossy().as_bytes())
-            .unwrap_or((0, "0".into()));
+        let (_, tag) =
+            fsutil::checksum(jobs_dir.to_string_lossy().as_bytes()).unwrap_or((0, "0".into()));
         Claimer {
             inbox: inbox.to_path_buf(),
             jobs_dir: jobs_dir.to_path_buf(),
@@ -130,9 +132,17 @@ impl Claimer {
 
     /// Creates a fresh job folder `jobs/<id>/` for `name` and returns the id.
     fn new_job_dir(&self, name: &str) -> Result<String, DaemonError> {
-        let base = format!("{}-{}", fsutil::safe_name(name), fsutil::stamp(fsutil::now_ms()));
+        let base = format!(
+            "{}-{}",
+            fsutil::safe_name(name),
+            fsutil::stamp(fsutil::now_ms())
+        );
         for n in 1u32.. {
-            let id = if n == 1 { base.clone() } else { format!("{base}-{n}") };
+            let id = if n == 1 {
+                base.clone()
+            } else {
+                format!("{base}-{n}")
+            };
             match fs::create_dir(self.jobs_dir.join(&id)) {
                 Ok(()) => return Ok(id),
                 Err(e) if e.kind() == io::ErrorKind::AlreadyExists => continue,
@@ -186,7 +196,9 @@ impl Claimer {
         let own = self.own_claims_dir();
         if let Ok(entries) = fs::read_dir(&own) {
             for entry in entries.flatten() {
-                let Ok(id) = entry.file_name().into_string() else { continue };
+                let Ok(id) = entry.file_name().into_string() else {
+                    continue;
+                };
                 let job_dir = self.jobs_dir.join(&id);
                 let target = job_dir.join("design");
                 fs::create_dir_all(&job_dir)
@@ -207,7 +219,9 @@ impl Claimer {
             Err(e) => return Err(DaemonError::io("read", &self.jobs_dir, e)),
         };
         for entry in entries.flatten() {
-            let Ok(id) = entry.file_name().into_string() else { continue };
+            let Ok(id) = entry.file_name().into_string() else {
+                continue;
+            };
             let design = entry.path().join("design");
             if id.starts_with('.') || store.has_job(&id)? {
                 continue;
@@ -261,7 +275,13 @@ mod tests {
         assert!(inbox.scan(t0 + Duration::from_secs(6)).unwrap().is_empty());
         assert!(inbox.scan(t0 + Duration::from_secs(10)).unwrap().is_empty());
         let ready = inbox.scan(t0 + Duration::from_secs(11)).unwrap();
-        assert_eq!(ready, vec![ReadyDesign { name: "vest".into(), path: dir }]);
+        assert_eq!(
+            ready,
+            vec![ReadyDesign {
+                name: "vest".into(),
+                path: dir
+            }]
+        );
     }
 
     #[test]
@@ -274,7 +294,12 @@ mod tests {
         fs::write(tmp.path().join("loose.txt"), b"x").unwrap();
         let mut inbox = Inbox::new(tmp.path(), Duration::ZERO);
         let t0 = Instant::now();
-        let names: Vec<_> = inbox.scan(t0).unwrap().into_iter().map(|d| d.name).collect();
+        let names: Vec<_> = inbox
+            .scan(t0)
+            .unwrap()
+            .into_iter()
+            .map(|d| d.name)
+            .collect();
         assert_eq!(names, vec!["now"]);
         let names: Vec<_> = inbox
             .scan(t0 + Duration::from_secs(1))
@@ -306,7 +331,10 @@ mod tests {
         let mut ids = Vec::new();
         for _ in 0..2 {
             let path = write_design(&inbox, "vest");
-            let design = ReadyDesign { name: "vest".into(), path: path.clone() };
+            let design = ReadyDesign {
+                name: "vest".into(),
+                path: path.clone(),
+            };
             let job = claimer.claim(&design, &store).unwrap().unwrap();
             assert!(!path.exists());
             assert!(job.design_dir.join(DESIGN_FILE).is_file());
@@ -326,7 +354,10 @@ mod tests {
         };
         assert!(claimer.claim(&design, &store).unwrap().is_none());
         assert!(store.jobs().unwrap().is_empty());
-        assert_eq!(fs::read_dir(tmp.path().join("state/jobs")).unwrap().count(), 0);
+        assert_eq!(
+            fs::read_dir(tmp.path().join("state/jobs")).unwrap().count(),
+            0
+        );
     }
 
     #[test]
@@ -354,7 +385,10 @@ mod tests {
                 let inbox = &inbox;
                 s.spawn(move || {
                     for n in names {
-                        let d = ReadyDesign { name: n.clone(), path: inbox.join(n) };
+                        let d = ReadyDesign {
+                            name: n.clone(),
+                            path: inbox.join(n),
+                        };
                         claimer.claim(&d, store).unwrap();
                     }
                 });
@@ -379,7 +413,10 @@ mod tests {
         let jobs = claimer.recover(&store).unwrap();
         assert_eq!(jobs.len(), 1);
         assert_eq!(jobs[0].name, "coat");
-        assert!(!tmp.path().join("state/jobs/lost-20261212-075320-124").exists());
+        assert!(!tmp
+            .path()
+            .join("state/jobs/lost-20261212-075320-124")
+            .exists());
         assert!(claimer.recover(&store).unwrap().is_empty(), "idempotent");
     }
 

@@ -37,9 +37,14 @@ pub struct KnitRequest {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum KnitResult {
     Finished,
-    Cancelled { pass: u32 },
+    Cancelled {
+        pass: u32,
+    },
     /// Stopped before the end (disconnect, jam); resumable at the saved cursor.
-    Stopped { pass: u32, reason: String },
+    Stopped {
+        pass: u32,
+        reason: String,
+    },
 }
 
 /// Runs a knitting session to its end. `commands` carries operator commands, `events` reports
@@ -183,19 +188,18 @@ impl MachineHub {
             });
         }
         let mut slots = self.slots();
-        let slot = slots.get_mut(machine).ok_or_else(|| DaemonError::NoSuchMachine {
-            name: machine.to_string(),
-        })?;
+        let slot = slots
+            .get_mut(machine)
+            .ok_or_else(|| DaemonError::NoSuchMachine {
+                name: machine.to_string(),
+            })?;
         if let Some(other) = &slot.job {
             return Err(DaemonError::MachineBusy {
                 name: machine.to_string(),
                 job: other.clone(),
             });
         }
-        if let Some(other) = slots
-            .values()
-            .find(|s| s.job.as_deref() == Some(job_id))
-        {
+        if let Some(other) = slots.values().find(|s| s.job.as_deref() == Some(job_id)) {
             return Err(DaemonError::MachineBusy {
                 name: other.config.name.clone(),
                 job: job_id.to_string(),
@@ -203,7 +207,9 @@ impl MachineHub {
         }
         let slot = slots
             .get_mut(machine)
-            .ok_or_else(|| DaemonError::NoSuchMachine { name: machine.to_string() })?;
+            .ok_or_else(|| DaemonError::NoSuchMachine {
+                name: machine.to_string(),
+            })?;
         self.store.set_knitting(job_id, machine)?;
         let request = KnitRequest {
             job_id: job_id.to_string(),
@@ -221,7 +227,12 @@ impl MachineHub {
         slot.commands = Some(cmd_tx);
         slot.link = LinkState::Connecting;
         slot.detail.clear();
-        slot.task = Some(tokio::spawn(hub.run_session(job_id.clone(), machine, session, ev_rx)));
+        slot.task = Some(tokio::spawn(hub.run_session(
+            job_id.clone(),
+            machine,
+            session,
+            ev_rx,
+        )));
         drop(slots);
         self.publish(DaemonEvent::Job {
             job_id,
@@ -237,11 +248,8 @@ impl MachineHub {
         session: BoxFuture<'static, Result<KnitResult, String>>,
         events: broadcast::Receiver<KnitEvent>,
     ) {
-        let recorder = tokio::spawn(Arc::clone(&self).record_events(
-            job_id.clone(),
-            machine.clone(),
-            events,
-        ));
+        let recorder =
+            tokio::spawn(Arc::clone(&self).record_events(job_id.clone(), machine.clone(), events));
         let result = session.await;
         // The session's sender is gone now: the recorder drains what is left and ends, so the
         // final state below is written after every cursor update.
@@ -320,7 +328,11 @@ impl MachineHub {
     /// Sends an operator command to the job's session. On a job that is not running:
     /// `cancel` cancels it, `resume`/`confirm_resume` on an interrupted job restarts it on its
     /// machine and confirms the saved course.
-    pub async fn command(self: &Arc<Self>, job_id: &str, command: OperatorCommand) -> Result<(), DaemonError> {
+    pub async fn command(
+        self: &Arc<Self>,
+        job_id: &str,
+        command: OperatorCommand,
+    ) -> Result<(), DaemonError> {
         let sender = self
             .slots()
             .values()
@@ -330,7 +342,9 @@ impl MachineHub {
             return sender
                 .send(command)
                 .await
-                .map_err(|_| DaemonError::NotRunning { id: job_id.to_string() });
+                .map_err(|_| DaemonError::NotRunning {
+                    id: job_id.to_string(),
+                });
         }
         let job = self.store.job(job_id)?;
         match (command, job.state) {
@@ -343,21 +357,27 @@ impl MachineHub {
                 Ok(())
             }
             (OperatorCommand::Resume | OperatorCommand::ConfirmResume, JobState::Interrupted) => {
-                let machine = job
-                    .machine
-                    .ok_or_else(|| DaemonError::NotRunning { id: job_id.to_string() })?;
+                let machine = job.machine.ok_or_else(|| DaemonError::NotRunning {
+                    id: job_id.to_string(),
+                })?;
                 self.start(job_id, &machine, false)?;
                 let sender = self
                     .slots()
                     .get(&machine)
                     .and_then(|s| s.commands.clone())
-                    .ok_or_else(|| DaemonError::NotRunning { id: job_id.to_string() })?;
+                    .ok_or_else(|| DaemonError::NotRunning {
+                        id: job_id.to_string(),
+                    })?;
                 sender
                     .send(OperatorCommand::ConfirmResume)
                     .await
-                    .map_err(|_| DaemonError::NotRunning { id: job_id.to_string() })
+                    .map_err(|_| DaemonError::NotRunning {
+                        id: job_id.to_string(),
+                    })
             }
-            _ => Err(DaemonError::NotRunning { id: job_id.to_string() }),
+            _ => Err(DaemonError::NotRunning {
+                id: job_id.to_string(),
+            }),
         }
     }
 
@@ -411,7 +431,10 @@ mod tests {
                     .and_then(|s| s.trim().parse::<u32>().ok())
                     .map_or(0, |p| p + 1);
                 if start > 0 && !request.auto_confirm {
-                    let _ = events.send(KnitEvent::NeedsConfirmation { pass: start, course: Some(start) });
+                    let _ = events.send(KnitEvent::NeedsConfirmation {
+                        pass: start,
+                        course: Some(start),
+                    });
                     loop {
                         match commands.recv().await {
                             Some(OperatorCommand::ConfirmResume) => break,
@@ -422,14 +445,20 @@ mod tests {
                         }
                     }
                 }
-                let _ = events.send(KnitEvent::Link { state: LinkState::Knitting, detail: "fake".into() });
+                let _ = events.send(KnitEvent::Link {
+                    state: LinkState::Knitting,
+                    detail: "fake".into(),
+                });
                 for pass in start..passes {
                     // Each pass waits for a step: the test drives the pace.
                     match commands.recv().await {
                         Some(OperatorCommand::Step) => {}
                         Some(OperatorCommand::Pause) => {
                             let _ = events.send(KnitEvent::Paused { pass });
-                            while !matches!(commands.recv().await, Some(OperatorCommand::Resume) | None) {}
+                            while !matches!(
+                                commands.recv().await,
+                                Some(OperatorCommand::Resume) | None
+                            ) {}
                             let _ = events.send(KnitEvent::Resumed { pass });
                         }
                         Some(OperatorCommand::Cancel) | None => {
@@ -438,8 +467,12 @@ mod tests {
                         }
                         Some(_) => {}
                     }
-                    std::fs::write(&request.cursor_path, pass.to_string()).map_err(|e| e.to_string())?;
-                    let _ = events.send(KnitEvent::PassDone { pass, course: Some(pass) });
+                    std::fs::write(&request.cursor_path, pass.to_string())
+                        .map_err(|e| e.to_string())?;
+                    let _ = events.send(KnitEvent::PassDone {
+                        pass,
+                        course: Some(pass),
+                    });
                 }
                 let _ = events.send(KnitEvent::Finished);
                 Ok(KnitResult::Finished)
@@ -447,15 +480,34 @@ mod tests {
         }
     }
 
-    fn setup(passes: u32) -> (tempfile::TempDir, Arc<Store>, Arc<MachineHub>, broadcast::Receiver<DaemonEvent>) {
+    fn setup(
+        passes: u32,
+    ) -> (
+        tempfile::TempDir,
+        Arc<Store>,
+        Arc<MachineHub>,
+        broadcast::Receiver<DaemonEvent>,
+    ) {
         let tmp = tempfile::tempdir().unwrap();
         let store = Arc::new(Store::open(&tmp.path().join("j.sqlite")).unwrap());
         std::fs::create_dir_all(tmp.path().join("jobs/j-1")).unwrap();
-        store.insert_job("j-1", "j", Path::new("/d"), Path::new("/o")).unwrap();
+        store
+            .insert_job("j-1", "j", Path::new("/d"), Path::new("/o"))
+            .unwrap();
         store.set_state("j-1", JobState::Planned).unwrap();
         let (tx, rx) = broadcast::channel(256);
-        let machines = [MachineConfig { name: "m".into(), profile: "kh868".into(), port: "mock".into() }];
-        let hub = MachineHub::new(&machines, Arc::clone(&store), Arc::new(FakeKnitter { passes }), tx, tmp.path().join("jobs"));
+        let machines = [MachineConfig {
+            name: "m".into(),
+            profile: "kh868".into(),
+            port: "mock".into(),
+        }];
+        let hub = MachineHub::new(
+            &machines,
+            Arc::clone(&store),
+            Arc::new(FakeKnitter { passes }),
+            tx,
+            tmp.path().join("jobs"),
+        );
         (tmp, store, hub, rx)
     }
 
@@ -466,24 +518,39 @@ mod tests {
             }
             tokio::time::sleep(Duration::from_millis(10)).await;
         }
-        panic!("job {id} never reached {state}: {:?}", store.job(id).unwrap());
+        panic!(
+            "job {id} never reached {state}: {:?}",
+            store.job(id).unwrap()
+        );
     }
 
     #[tokio::test]
     async fn knits_records_cursor_and_frees_the_machine() {
         let (_tmp, store, hub, mut rx) = setup(3);
         hub.start("j-1", "m", false).unwrap();
-        assert!(matches!(hub.start("j-1", "m", false), Err(DaemonError::WrongState { .. })));
+        assert!(matches!(
+            hub.start("j-1", "m", false),
+            Err(DaemonError::WrongState { .. })
+        ));
         for _ in 0..3 {
             hub.command("j-1", OperatorCommand::Step).await.unwrap();
         }
         wait_state(&store, "j-1", JobState::Done).await;
         let job = store.job("j-1").unwrap();
-        assert_eq!((job.cursor_pass, job.machine.as_deref()), (Some(2), Some("m")));
+        assert_eq!(
+            (job.cursor_pass, job.machine.as_deref()),
+            (Some(2), Some("m"))
+        );
         assert_eq!(hub.machines()[0].job, None);
         let mut saw_finished = false;
         while let Ok(ev) = rx.try_recv() {
-            saw_finished |= matches!(ev, DaemonEvent::Knit { event: KnitEvent::Finished, .. });
+            saw_finished |= matches!(
+                ev,
+                DaemonEvent::Knit {
+                    event: KnitEvent::Finished,
+                    ..
+                }
+            );
         }
         assert!(saw_finished);
     }
@@ -491,7 +558,10 @@ mod tests {
     #[tokio::test]
     async fn pause_resume_and_unknown_machine() {
         let (_tmp, store, hub, _rx) = setup(2);
-        assert!(matches!(hub.start("j-1", "nope", false), Err(DaemonError::NoSuchMachine { .. })));
+        assert!(matches!(
+            hub.start("j-1", "nope", false),
+            Err(DaemonError::NoSuchMachine { .. })
+        ));
         hub.start("j-1", "m", false).unwrap();
         hub.command("j-1", OperatorCommand::Pause).await.unwrap();
         wait_state(&store, "j-1", JobState::Paused).await;
@@ -516,10 +586,15 @@ mod tests {
         }
         hub.shutdown().await;
         let job = store.job("j-1").unwrap();
-        assert_eq!((job.state, job.cursor_pass), (JobState::Interrupted, Some(1)));
+        assert_eq!(
+            (job.state, job.cursor_pass),
+            (JobState::Interrupted, Some(1))
+        );
         while rx.try_recv().is_ok() {}
         // The operator resumes: restarted on the same machine, confirmed at pass 2.
-        hub.command("j-1", OperatorCommand::ConfirmResume).await.unwrap();
+        hub.command("j-1", OperatorCommand::ConfirmResume)
+            .await
+            .unwrap();
         for _ in 0..3 {
             hub.command("j-1", OperatorCommand::Step).await.unwrap();
         }
@@ -527,10 +602,16 @@ mod tests {
         let mut first_pass = None;
         while let Ok(ev) = rx.try_recv() {
             match ev {
-                DaemonEvent::Knit { event: KnitEvent::NeedsConfirmation { pass, .. }, .. } => {
+                DaemonEvent::Knit {
+                    event: KnitEvent::NeedsConfirmation { pass, .. },
+                    ..
+                } => {
                     assert_eq!(pass, 2)
                 }
-                DaemonEvent::Knit { event: KnitEvent::PassDone { pass, .. }, .. } => {
+                DaemonEvent::Knit {
+                    event: KnitEvent::PassDone { pass, .. },
+                    ..
+                } => {
                     first_pass.get_or_insert(pass);
                 }
                 _ => {}

@@ -22,7 +22,7 @@ pub mod systemd;
 
 pub use config::Config;
 pub use error::DaemonError;
-pub use planning::{PlanFailure, PlanOutcome, Planner};
-pub use store::{Job, JobState, Store};
 pub use knitting::{DaemonEvent, KnitRequest, KnitResult, Knitter};
+pub use planning::{PlanFailure, PlanOutcome, Planner};
 pub use service::{start, Backends, RunningService};
+pub use store::{Job, JobState, Store};

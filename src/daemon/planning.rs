@@ -235,7 +235,10 @@ pub fn error_text(job: &Job, failure: &PlanFailure) -> String {
         failure.message.replace('\n', "\n  ")
     );
     if let Some(help) = &failure.help {
-        text.push_str(&format!("\nHow to fix it:\n  {}\n", help.replace('\n', "\n  ")));
+        text.push_str(&format!(
+            "\nHow to fix it:\n  {}\n",
+            help.replace('\n', "\n  ")
+        ));
     }
     text.push_str(
         "\nThe design folder next to this file is exactly as it was dropped. Fix it and copy it \
@@ -266,10 +269,16 @@ mod tests {
                     fs::write(&map, fs::read(design_dir.join("design.toml")).unwrap()).unwrap();
                     let dat = out_dir.join("program.dat");
                     fs::write(&dat, b"DAT").unwrap();
-                    Ok(PlanOutcome { outputs: vec![map, dat.clone()], dat: Some(dat) })
+                    Ok(PlanOutcome {
+                        outputs: vec![map, dat.clone()],
+                        dat: Some(dat),
+                    })
                 }
                 Err("panic") => panic!("index out of bounds"),
-                Err(msg) => Err(PlanFailure { message: msg.into(), help: Some("fix line 3".into()) }),
+                Err(msg) => Err(PlanFailure {
+                    message: msg.into(),
+                    help: Some("fix line 3".into()),
+                }),
             }
         }
     }
@@ -311,12 +320,23 @@ mod tests {
     #[test]
     fn failure_moves_the_design_untouched_with_error_txt() {
         let (tmp, store, job, dirs) = setup(false);
-        run_planning(&job, &FakePlanner(Err("design.toml line 3: bad TOML")), &store, &dirs)
-            .unwrap();
+        run_planning(
+            &job,
+            &FakePlanner(Err("design.toml line 3: bad TOML")),
+            &store,
+            &dirs,
+        )
+        .unwrap();
         let failed = tmp.path().join("failed/vest");
-        assert_eq!(fs::read(failed.join("design.toml")).unwrap(), b"name = 'vest'");
+        assert_eq!(
+            fs::read(failed.join("design.toml")).unwrap(),
+            b"name = 'vest'"
+        );
         let text = fs::read_to_string(failed.join("error.txt")).unwrap();
-        assert!(text.contains("line 3: bad TOML") && text.contains("fix line 3"), "{text}");
+        assert!(
+            text.contains("line 3: bad TOML") && text.contains("fix line 3"),
+            "{text}"
+        );
         let job = store.job(&job.id).unwrap();
         assert_eq!(job.state, super::super::store::JobState::Failed);
         assert_eq!(job.failed_dir, Some(failed));
@@ -340,9 +360,14 @@ mod tests {
             #[source]
             cause: std::io::Error,
         }
-        let err = NotDisk { cause: std::io::Error::other("2 boundary loops") };
+        let err = NotDisk {
+            cause: std::io::Error::other("2 boundary loops"),
+        };
         let f = PlanFailure::from_diagnostic(&err);
-        assert_eq!(f.message, "mesh garment.obj is not a disk\n  caused by: 2 boundary loops");
+        assert_eq!(
+            f.message,
+            "mesh garment.obj is not a disk\n  caused by: 2 boundary loops"
+        );
         assert_eq!(f.help.as_deref(), Some("cut the mesh open along a seam"));
     }
 }

@@ -65,7 +65,10 @@ impl RunningService {
             let _ = stop.send(());
         }
         // Event streams never end on their own; give plain requests a moment, then close.
-        if tokio::time::timeout(Duration::from_secs(2), &mut self.api).await.is_err() {
+        if tokio::time::timeout(Duration::from_secs(2), &mut self.api)
+            .await
+            .is_err()
+        {
             self.api.abort();
         }
         if let Some(w) = self.watchdog.take() {
@@ -102,7 +105,11 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
             "recovered jobs cut short by the last stop"
         );
     }
-    let claimer = Claimer::new(&config.paths.inbox, &config.jobs_dir(), &config.paths.output);
+    let claimer = Claimer::new(
+        &config.paths.inbox,
+        &config.jobs_dir(),
+        &config.paths.output,
+    );
     claimer.recover(&store)?;
 
     let (events, _) = broadcast::channel(1024);
@@ -342,8 +349,8 @@ impl MainLoop {
         }
         let (store, events, backoff) = (Arc::clone(&self.store), self.events.clone(), self.backoff);
         // Off the runtime: a hung network share must not stall the loop (or the watchdog).
-        self.delivering = Some(tokio::task::spawn_blocking(move || {
-            match spool::deliver_due(&store, &share, backoff, now) {
+        self.delivering = Some(tokio::task::spawn_blocking(
+            move || match spool::deliver_due(&store, &share, backoff, now) {
                 Ok(report) => {
                     let job_of = |name: &str| name.strip_suffix(".dat").unwrap_or(name).to_string();
                     for name in report.delivered {
@@ -364,8 +371,8 @@ impl MainLoop {
                     }
                 }
                 Err(e) => tracing::error!(error = %e, "DAT delivery bookkeeping failed"),
-            }
-        }));
+            },
+        ));
     }
 
     /// The one-line status for systemd (`systemctl status knitd`).

@@ -17,7 +17,12 @@ use super::fsutil;
 use super::store::{Delivery, Store};
 
 /// Copies a plan's DAT into the spool and records the delivery (`<job id>.dat` on the share).
-pub fn spool_dat(store: &Store, spool_dir: &Path, job_id: &str, dat: &Path) -> Result<(), DaemonError> {
+pub fn spool_dat(
+    store: &Store,
+    spool_dir: &Path,
+    job_id: &str,
+    dat: &Path,
+) -> Result<(), DaemonError> {
     fs::create_dir_all(spool_dir)
         .map_err(|e| DaemonError::io("create the spool folder", spool_dir, e))?;
     let file_name = format!("{job_id}.dat");
@@ -105,7 +110,10 @@ pub enum DeliveryError {
     },
 }
 
-fn io_err<'a>(action: &'static str, path: &'a Path) -> impl FnOnce(io::Error) -> DeliveryError + 'a {
+fn io_err<'a>(
+    action: &'static str,
+    path: &'a Path,
+) -> impl FnOnce(io::Error) -> DeliveryError + 'a {
     move |source| DeliveryError::Io {
         action,
         path: path.to_path_buf(),
@@ -123,7 +131,8 @@ pub fn deliver_one(d: &Delivery, share: &Path) -> Result<(), DeliveryError> {
     }
     let final_path = share.join(&d.file_name);
     if final_path.exists() {
-        let (size, sum) = fsutil::file_checksum(&final_path).map_err(io_err("read", &final_path))?;
+        let (size, sum) =
+            fsutil::file_checksum(&final_path).map_err(io_err("read", &final_path))?;
         if size == d.size && sum == d.checksum {
             return Ok(()); // delivered by an attempt whose bookkeeping was cut short
         }
@@ -137,7 +146,10 @@ pub fn deliver_one(d: &Delivery, share: &Path) -> Result<(), DeliveryError> {
     if size != d.size || sum != d.checksum {
         return Err(DeliveryError::SpoolDamaged {
             path: d.spool_path.clone(),
-            why: format!("{size} bytes, CRC {sum}; expected {} bytes, CRC {}", d.size, d.checksum),
+            why: format!(
+                "{size} bytes, CRC {sum}; expected {} bytes, CRC {}",
+                d.size, d.checksum
+            ),
         });
     }
     let part = share.join(format!(".{}.knitd-part", d.file_name));
@@ -205,14 +217,27 @@ mod tests {
         assert_eq!(pending[0].next_attempt_ms, 3_000);
         // Not due yet.
         fs::create_dir(&share).unwrap();
-        assert_eq!(deliver_due(&store, &share, BACKOFF, 2_999).unwrap(), DeliveryReport::default());
+        assert_eq!(
+            deliver_due(&store, &share, BACKOFF, 2_999).unwrap(),
+            DeliveryReport::default()
+        );
         let r = deliver_due(&store, &share, BACKOFF, 3_000).unwrap();
         assert_eq!(r.delivered, vec!["vest-1.dat".to_string()]);
-        assert_eq!(fs::read(share.join("vest-1.dat")).unwrap(), fs::read(&dat).unwrap());
-        assert_eq!(fs::read_dir(&share).unwrap().count(), 1, "no temporary file left");
+        assert_eq!(
+            fs::read(share.join("vest-1.dat")).unwrap(),
+            fs::read(&dat).unwrap()
+        );
+        assert_eq!(
+            fs::read_dir(&share).unwrap().count(),
+            1,
+            "no temporary file left"
+        );
         assert!(store.pending_deliveries(None).unwrap().is_empty());
         // Nothing more to do, ever.
-        assert_eq!(deliver_due(&store, &share, BACKOFF, i64::MAX - 1).unwrap(), DeliveryReport::default());
+        assert_eq!(
+            deliver_due(&store, &share, BACKOFF, i64::MAX - 1).unwrap(),
+            DeliveryReport::default()
+        );
     }
 
     #[test]
@@ -222,12 +247,21 @@ mod tests {
         fs::create_dir(&share).unwrap();
         let d = store.pending_deliveries(None).unwrap().remove(0);
         deliver_one(&d, &share).unwrap(); // crash before mark_delivered
-        let before = fs::metadata(share.join("vest-1.dat")).unwrap().modified().unwrap();
+        let before = fs::metadata(share.join("vest-1.dat"))
+            .unwrap()
+            .modified()
+            .unwrap();
         let r = deliver_due(&store, &share, BACKOFF, 0).unwrap();
         assert_eq!(r.delivered.len(), 1);
-        let after = fs::metadata(share.join("vest-1.dat")).unwrap().modified().unwrap();
+        let after = fs::metadata(share.join("vest-1.dat"))
+            .unwrap()
+            .modified()
+            .unwrap();
         assert_eq!(before, after, "existing identical file kept, not rewritten");
-        assert_eq!(fs::read(share.join("vest-1.dat")).unwrap(), fs::read(dat).unwrap());
+        assert_eq!(
+            fs::read(share.join("vest-1.dat")).unwrap(),
+            fs::read(dat).unwrap()
+        );
     }
 
     #[test]
@@ -238,7 +272,10 @@ mod tests {
         fs::write(share.join("vest-1.dat"), b"someone else's").unwrap();
         let r = deliver_due(&store, &share, BACKOFF, 0).unwrap();
         assert!(r.failed[0].1.contains("different content"));
-        assert_eq!(fs::read(share.join("vest-1.dat")).unwrap(), b"someone else's");
+        assert_eq!(
+            fs::read(share.join("vest-1.dat")).unwrap(),
+            b"someone else's"
+        );
     }
 
     #[test]

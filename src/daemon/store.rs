@@ -221,8 +221,10 @@ impl Store {
         let conn = Connection::open(path).map_err(err)?;
         conn.busy_timeout(std::time::Duration::from_secs(5))
             .map_err(err)?;
-        conn.pragma_update(None, "journal_mode", "WAL").map_err(err)?;
-        conn.pragma_update(None, "synchronous", "FULL").map_err(err)?;
+        conn.pragma_update(None, "journal_mode", "WAL")
+            .map_err(err)?;
+        conn.pragma_update(None, "synchronous", "FULL")
+            .map_err(err)?;
         conn.execute_batch(SCHEMA).map_err(err)?;
         Ok(Store {
             conn: Mutex::new(conn),
@@ -377,9 +379,7 @@ impl Store {
         let mut stmt = conn
             .prepare(&format!("SELECT {JOB_COLUMNS} FROM jobs ORDER BY seq"))
             .map_err(|e| self.err(e))?;
-        let rows = stmt
-            .query_map([], job_from_row)
-            .map_err(|e| self.err(e))?;
+        let rows = stmt.query_map([], job_from_row).map_err(|e| self.err(e))?;
         rows.collect::<rusqlite::Result<Vec<_>>>()
             .map_err(|e| self.err(e))
     }
@@ -427,7 +427,12 @@ impl Store {
 
     /// Moves a job from `from` to `to` only if it is still in `from` (so a late event cannot
     /// undo an operator's decision). Returns whether it moved.
-    pub fn transition(&self, id: &str, from: &[JobState], to: JobState) -> Result<bool, DaemonError> {
+    pub fn transition(
+        &self,
+        id: &str,
+        from: &[JobState],
+        to: JobState,
+    ) -> Result<bool, DaemonError> {
         let job = self.job(id)?;
         if !from.contains(&job.state) {
             return Ok(false);
@@ -440,7 +445,13 @@ impl Store {
     }
 
     /// The running stage and its progress.
-    pub fn set_stage(&self, id: &str, stage: &str, done: u64, total: u64) -> Result<(), DaemonError> {
+    pub fn set_stage(
+        &self,
+        id: &str,
+        stage: &str,
+        done: u64,
+        total: u64,
+    ) -> Result<(), DaemonError> {
         self.update(
             &format!(
                 "UPDATE jobs SET stage=?2, stage_done=?3, stage_total=?4, updated_at={NOW} WHERE id=?1"
@@ -475,7 +486,12 @@ impl Store {
     }
 
     /// Planning succeeded.
-    pub fn set_planned(&self, id: &str, outputs: &[PathBuf], dat: Option<&Path>) -> Result<(), DaemonError> {
+    pub fn set_planned(
+        &self,
+        id: &str,
+        outputs: &[PathBuf],
+        dat: Option<&Path>,
+    ) -> Result<(), DaemonError> {
         let outputs = serde_json::to_string(outputs).unwrap_or_else(|_| "[]".into());
         self.update(
             &format!(
@@ -536,9 +552,7 @@ impl Store {
     /// Knitting stopped before the end (kept resumable).
     pub fn set_interrupted(&self, id: &str, reason: &str) -> Result<(), DaemonError> {
         self.update(
-            &format!(
-                "UPDATE jobs SET state='interrupted', error=?2, updated_at={NOW} WHERE id=?1"
-            ),
+            &format!("UPDATE jobs SET state='interrupted', error=?2, updated_at={NOW} WHERE id=?1"),
             params![id, reason],
         )
         .map(drop)
@@ -612,7 +626,12 @@ impl Store {
         .map(drop)
     }
 
-    pub fn mark_delivery_failed(&self, id: i64, error: &str, next_attempt_ms: i64) -> Result<(), DaemonError> {
+    pub fn mark_delivery_failed(
+        &self,
+        id: i64,
+        error: &str,
+        next_attempt_ms: i64,
+    ) -> Result<(), DaemonError> {
         self.update(
             "UPDATE deliveries SET attempts=attempts+1, last_error=?2, next_attempt_ms=?3 WHERE id=?1",
             params![id, error, next_attempt_ms],
@@ -684,7 +703,12 @@ mod tests {
     fn new_job(store: &Store, name: &str) -> Job {
         let id = format!("{name}-{}", store.jobs().unwrap().len());
         store
-            .insert_job(&id, name, Path::new("/s").join(&id).as_path(), Path::new("/o"))
+            .insert_job(
+                &id,
+                name,
+                Path::new("/s").join(&id).as_path(),
+                Path::new("/o"),
+            )
             .unwrap()
     }
 
@@ -759,10 +783,23 @@ mod tests {
         store.set_stage_done(&job.id, 7).unwrap();
         store.finish_stage(&job.id, "field", 1.5).unwrap();
         let j = store.job(&job.id).unwrap();
-        assert_eq!((j.stage.as_deref(), j.stage_done, j.stage_total), (Some("field"), 7, 10));
-        assert_eq!(j.stages, vec![StageTime { stage: "field".into(), seconds: 1.5 }]);
+        assert_eq!(
+            (j.stage.as_deref(), j.stage_done, j.stage_total),
+            (Some("field"), 7, 10)
+        );
+        assert_eq!(
+            j.stages,
+            vec![StageTime {
+                stage: "field".into(),
+                seconds: 1.5
+            }]
+        );
         store
-            .set_planned(&job.id, &[PathBuf::from("/o/a.png")], Some(Path::new("/o/p.dat")))
+            .set_planned(
+                &job.id,
+                &[PathBuf::from("/o/a.png")],
+                Some(Path::new("/o/p.dat")),
+            )
             .unwrap();
         let j = store.job(&job.id).unwrap();
         assert_eq!(j.state, JobState::Planned);
@@ -791,11 +828,17 @@ mod tests {
     fn deliveries_are_spooled_once_and_retried_when_due() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("j.sqlite")).unwrap();
-        store.add_delivery("j-1", "j-1.dat", Path::new("/sp/j-1.dat"), 10, "ab").unwrap();
-        store.add_delivery("j-1", "j-1.dat", Path::new("/sp/j-1.dat"), 10, "ab").unwrap();
+        store
+            .add_delivery("j-1", "j-1.dat", Path::new("/sp/j-1.dat"), 10, "ab")
+            .unwrap();
+        store
+            .add_delivery("j-1", "j-1.dat", Path::new("/sp/j-1.dat"), 10, "ab")
+            .unwrap();
         let pending = store.pending_deliveries(Some(0)).unwrap();
         assert_eq!(pending.len(), 1);
-        store.mark_delivery_failed(pending[0].id, "share missing", 5_000).unwrap();
+        store
+            .mark_delivery_failed(pending[0].id, "share missing", 5_000)
+            .unwrap();
         assert!(store.pending_deliveries(Some(4_999)).unwrap().is_empty());
         assert_eq!(store.pending_deliveries(None).unwrap().len(), 1);
         store.mark_delivered(pending[0].id).unwrap();

@@ -89,9 +89,13 @@ mod tests {
         let heartbeat = Arc::new(Heartbeat::default());
         let pats = Arc::new(AtomicU32::new(0));
         let counter = Arc::clone(&pats);
-        let task = tokio::spawn(watchdog_loop(Arc::clone(&heartbeat), Duration::from_secs(1), move || {
-            counter.fetch_add(1, Ordering::SeqCst);
-        }));
+        let task = tokio::spawn(watchdog_loop(
+            Arc::clone(&heartbeat),
+            Duration::from_secs(1),
+            move || {
+                counter.fetch_add(1, Ordering::SeqCst);
+            },
+        ));
         tokio::time::sleep(Duration::from_millis(3500)).await;
         assert_eq!(pats.load(Ordering::SeqCst), 0, "stuck loop: no pats");
         heartbeat.beat();
