@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::error::DaemonError;
 
 /// The whole `knitd.toml`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
     pub paths: PathsConfig,
@@ -123,20 +123,6 @@ pub struct MachineConfig {
 
 fn default_profile() -> String {
     "kh868".to_string()
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Config {
-            paths: PathsConfig::default(),
-            inbox: InboxConfig::default(),
-            planning: PlanningConfig::default(),
-            share: ShareConfig::default(),
-            api: ApiConfig::default(),
-            log: LogConfig::default(),
-            machines: Vec::new(),
-        }
-    }
 }
 
 impl Default for PathsConfig {

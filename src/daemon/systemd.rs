@@ -63,16 +63,30 @@ pub fn spawn_watchdog(heartbeat: Arc<Heartbeat>) -> Option<tokio::task::JoinHand
     })))
 }
 
+/// Decides whether to pat: only when the heartbeat moved since the last decision.
+#[derive(Debug)]
+struct ProgressGate {
+    last: u64,
+}
+
+impl ProgressGate {
+    fn should_pat(&mut self, count: u64) -> bool {
+        let moved = count != self.last;
+        self.last = count;
+        moved
+    }
+}
+
 async fn watchdog_loop(heartbeat: Arc<Heartbeat>, every: Duration, mut pat: impl FnMut()) {
-    let mut last = heartbeat.count();
+    let mut gate = ProgressGate {
+        last: heartbeat.count(),
+    };
     let mut ticker = tokio::time::interval(every.max(Duration::from_millis(10)));
     ticker.tick().await;
     loop {
         ticker.tick().await;
-        let now = heartbeat.count();
-        if now != last {
+        if gate.should_pat(heartbeat.count()) {
             pat();
-            last = now;
         } else {
             tracing::warn!("main loop made no progress; watchdog not patted");
         }
@@ -82,27 +96,19 @@ async fn watchdog_loop(heartbeat: Arc<Heartbeat>, every: Duration, mut pat: impl
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::atomic::AtomicU32;
 
-    #[tokio::test(start_paused = true)]
-    async fn watchdog_pats_only_after_progress() {
-        let heartbeat = Arc::new(Heartbeat::default());
-        let pats = Arc::new(AtomicU32::new(0));
-        let counter = Arc::clone(&pats);
-        let task = tokio::spawn(watchdog_loop(
-            Arc::clone(&heartbeat),
-            Duration::from_secs(1),
-            move || {
-                counter.fetch_add(1, Ordering::SeqCst);
-            },
-        ));
-        tokio::time::sleep(Duration::from_millis(3500)).await;
-        assert_eq!(pats.load(Ordering::SeqCst), 0, "stuck loop: no pats");
+    #[test]
+    fn watchdog_pats_only_after_progress() {
+        let heartbeat = Heartbeat::default();
+        let mut gate = ProgressGate {
+            last: heartbeat.count(),
+        };
+        assert!(!gate.should_pat(heartbeat.count()), "stuck loop: no pat");
         heartbeat.beat();
-        tokio::time::sleep(Duration::from_secs(1)).await;
-        assert_eq!(pats.load(Ordering::SeqCst), 1);
-        tokio::time::sleep(Duration::from_secs(3)).await;
-        assert_eq!(pats.load(Ordering::SeqCst), 1);
-        task.abort();
+        assert!(gate.should_pat(heartbeat.count()));
+        assert!(!gate.should_pat(heartbeat.count()), "one beat, one pat");
+        heartbeat.beat();
+        heartbeat.beat();
+        assert!(gate.should_pat(heartbeat.count()));
     }
 }
