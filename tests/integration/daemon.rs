@@ -1,1 +1,438 @@
 //! Integration tests: daemon.
+//!
+//! `inproc::` runs the service in this process with fake planner and knitter (real SQLite, real
+//! HTTP on loopback, real files); a crash is a runtime torn down without the stop sequence.
+//! `process::` runs the real `knitd` binary. `full::` needs the design pipeline and the Brother
+//! driver merged in (ignored until then).
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Generous bound for "eventually"; tests fail by timing out, never by measuring speed.
+const PATIENCE: Duration = Duration::from_secs(60);
+
+fn eventually<T>(what: &str, mut probe: impl FnMut() -> Option<T>) -> T {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        if let Some(v) = probe() {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Writes a design folder atomically (hidden name, then rename) with a `.ready` marker.
+fn drop_design(inbox: &Path, name: &str, toml: &str) -> PathBuf {
+    let staging = inbox.join(format!(".{name}.tmp"));
+    fs::create_dir_all(&staging).unwrap();
+    fs::write(staging.join("design.toml"), toml).unwrap();
+    fs::write(staging.join("garment.obj"), "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    fs::write(staging.join(".ready"), "").unwrap();
+    let dest = inbox.join(name);
+    fs::rename(&staging, &dest).unwrap();
+    dest
+}
+
+mod inproc {
+    use super::*;
+    use std::sync::atomic::{AtomicU32, Ordering};
+    use std::sync::Arc;
+
+    use futures::future::BoxFuture;
+    use knitd::daemon::api::{JobDetail, KnitBody, StatusView};
+    use knitd::daemon::client::ApiClient;
+    use knitd::daemon::config::{Config, MachineConfig};
+    use knitd::daemon::{
+        self, Backends, DaemonError, DaemonEvent, Job, JobState, KnitRequest, KnitResult,
+        Knitter, PlanFailure, PlanOutcome, Planner, RunningService,
+    };
+    use knitd::machine::control::{KnitEvent, LinkState, OperatorCommand};
+    use knitd::progress::Progress;
+    use tokio::sync::{broadcast, mpsc};
+
+    /// Plans by writing a few files derived from design.toml; `fail: <msg>` in the TOML fails.
+    struct FakePlanner;
+
+    impl Planner for FakePlanner {
+        fn plan(&self, design: &Path, out: &Path, progress: &dyn Progress) -> Result<PlanOutcome, PlanFailure> {
+            let toml = fs::read_to_string(design.join("design.toml")).map_err(|e| PlanFailure {
+                message: format!("design.toml: {e}"),
+                help: Some("put a design.toml in the design folder".into()),
+            })?;
+            if let Some(msg) = toml.lines().find_map(|l| l.strip_prefix("fail: ")) {
+                return Err(PlanFailure { message: msg.to_string(), help: Some(format!("fix: {msg}")) });
+            }
+            for (stage, total) in [("load", 1u64), ("field", 100), ("courses", 10)] {
+                progress.stage(stage, total);
+                for i in 0..=total {
+                    progress.advance(i);
+                }
+                progress.finish_stage(stage, 0.0);
+            }
+            let dat: Vec<u8> = toml.bytes().cycle().take(200_000).collect();
+            let files = [
+                ("knitting_map.json", b"{}".to_vec()),
+                ("report.json", br#"{"courses": 5}"#.to_vec()),
+                ("needles.jsonl", b"{}\n".to_vec()),
+                ("program.dat", dat),
+            ];
+            let mut outputs = Vec::new();
+            for (name, bytes) in files {
+                fs::write(out.join(name), bytes).unwrap();
+                outputs.push(out.join(name));
+            }
+            Ok(PlanOutcome { outputs, dat: Some(out.join("program.dat")) })
+        }
+    }
+
+    /// Never returns (a planner still running when the daemon dies).
+    struct HangingPlanner(Arc<AtomicU32>);
+
+    impl Planner for HangingPlanner {
+        fn plan(&self, _: &Path, _: &Path, progress: &dyn Progress) -> Result<PlanOutcome, PlanFailure> {
+            progress.stage("field", 10);
+            self.0.fetch_add(1, Ordering::SeqCst);
+            loop {
+                std::thread::park();
+            }
+        }
+    }
+
+    /// Knits `passes` passes; `stepped` waits for a `step` command before each pass. The cursor
+    /// file holds the last pass done; resuming from it needs `confirm_resume` unless auto.
+    struct FakeKnitter {
+        passes: u32,
+        stepped: bool,
+    }
+
+    impl Knitter for FakeKnitter {
+        fn knit(
+            &self,
+            req: KnitRequest,
+            mut commands: mpsc::Receiver<OperatorCommand>,
+            events: broadcast::Sender<KnitEvent>,
+        ) -> BoxFuture<'static, Result<KnitResult, String>> {
+            let (passes, stepped) = (self.passes, self.stepped);
+            Box::pin(async move {
+                let start = fs::read_to_string(&req.cursor_path)
+                    .ok()
+                    .and_then(|s| s.trim().parse::<u32>().ok())
+                    .map_or(0, |p| p + 1);
+                let _ = events.send(KnitEvent::Link { state: LinkState::Knitting, detail: req.machine.port.clone() });
+                if start > 0 && !req.auto_confirm {
+                    let _ = events.send(KnitEvent::NeedsConfirmation { pass: start, course: Some(start) });
+                    loop {
+                        match commands.recv().await {
+                            Some(OperatorCommand::ConfirmResume) => break,
+                            Some(OperatorCommand::Cancel) | None => return Ok(KnitResult::Cancelled { pass: start }),
+                            Some(_) => {}
+                        }
+                    }
+                }
+                for pass in start..passes {
+                    if stepped {
+                        loop {
+                            match commands.recv().await {
+                                Some(OperatorCommand::Step) => break,
+                                Some(OperatorCommand::Cancel) | None => return Ok(KnitResult::Cancelled { pass }),
+                                Some(_) => {}
+                            }
+                        }
+                    } else {
+                        tokio::task::yield_now().await;
+                    }
+                    knitd::atomic::write_atomic(&req.cursor_path, pass.to_string().as_bytes()).map_err(|e| e.to_string())?;
+                    let _ = events.send(KnitEvent::PassDone { pass, course: Some(pass) });
+                }
+                let _ = events.send(KnitEvent::Finished);
+                Ok(KnitResult::Finished)
+            })
+        }
+    }
+
+    fn backends(planner: Arc<dyn Planner>, knitter: FakeKnitter) -> Backends {
+        Backends { planner, knitter: Arc::new(knitter) }
+    }
+
+    fn config(root: &Path, share: bool) -> Config {
+        let mut c = Config::default();
+        c.paths.inbox = root.join("inbox");
+        c.paths.state = root.join("state");
+        c.paths.output = root.join("output");
+        c.paths.failed = root.join("failed");
+        c.inbox.poll_seconds = 0.05;
+        c.inbox.settle_seconds = 0.3;
+        c.share.retry_initial_seconds = 0.05;
+        c.share.retry_max_seconds = 0.2;
+        c.planning.workers = 2;
+        if share {
+            c.share.dir = Some(root.join("share"));
+        }
+        c.api.listen = "127.0.0.1:0".parse().unwrap();
+        c.machines.push(MachineConfig { name: "m1".into(), profile: "kh868".into(), port: "mock".into() });
+        c
+    }
+
+    /// One service on its own runtime.
+    struct Daemon {
+        rt: tokio::runtime::Runtime,
+        svc: Option<RunningService>,
+    }
+
+    impl Daemon {
+        fn start(config: Config, backends: Backends) -> Daemon {
+            let rt = tokio::runtime::Builder::new_multi_thread()
+                .worker_threads(2)
+                .enable_all()
+                .build()
+                .unwrap();
+            let svc = rt.block_on(daemon::start(config, backends)).unwrap();
+            Daemon { rt, svc: Some(svc) }
+        }
+
+        fn svc(&self) -> &RunningService {
+            self.svc.as_ref().unwrap()
+        }
+
+        fn client(&self) -> ApiClient {
+            self.svc().client()
+        }
+
+        fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, DaemonError> {
+            self.rt.block_on(self.client().get(path))
+        }
+
+        fn post<T: serde::de::DeserializeOwned>(&self, path: &str, body: &impl serde::Serialize) -> Result<T, DaemonError> {
+            self.rt.block_on(self.client().request("POST", path, Some(body)))
+        }
+
+        fn command(&self, id: &str, cmd: OperatorCommand) {
+            let _: Job = self.post(&format!("/v1/jobs/{id}/command"), &cmd).unwrap();
+        }
+
+        fn jobs(&self) -> Vec<Job> {
+            self.get("/v1/jobs").unwrap()
+        }
+
+        fn wait_for(&self, what: &str, pick: impl Fn(&Job) -> bool) -> Job {
+            eventually(what, || self.jobs().into_iter().find(|j| pick(j)))
+        }
+
+        fn events(&self) -> broadcast::Receiver<DaemonEvent> {
+            self.svc().events.subscribe()
+        }
+
+        /// Orderly stop (SIGTERM path).
+        fn stop(mut self) {
+            let svc = self.svc.take().unwrap();
+            self.rt.block_on(svc.stop());
+        }
+
+        /// Like `kill -9`: every task dropped where it stands, no stop sequence.
+        fn crash(mut self) {
+            drop(self.svc.take());
+            self.rt.shutdown_background();
+        }
+    }
+
+    knitd_test!(drop_a_design_get_it_planned_knitted_and_the_dat_on_the_share, |dir| {
+        fs::create_dir(dir.join("share")).unwrap();
+        let d = Daemon::start(config(dir, true), backends(Arc::new(FakePlanner), FakeKnitter { passes: 6, stepped: false }));
+        drop_design(&dir.join("inbox"), "vest", "name = 'vest'\n");
+        let job = d.wait_for("planned", |j| j.name == "vest" && j.state == JobState::Planned);
+        let detail: JobDetail = d.get(&format!("/v1/jobs/{}", job.id)).unwrap();
+        assert_eq!(detail.report, Some(serde_json::json!({"courses": 5})));
+        assert_eq!(detail.job.stages.len(), 3, "stage progress recorded");
+        assert!(job.out_dir.join("needles.jsonl").is_file());
+        let started: Job = d.post(&format!("/v1/jobs/{}/knit", job.id), &KnitBody { machine: "m1".into(), auto_confirm: false }).unwrap();
+        assert_eq!(started.machine.as_deref(), Some("m1"));
+        let done = d.wait_for("done", |j| j.id == job.id && j.state == JobState::Done);
+        assert_eq!(done.cursor_pass, Some(5));
+        let share_file = dir.join("share").join(format!("{}.dat", job.id));
+        eventually("DAT on the share", || share_file.is_file().then_some(()));
+        assert_eq!(fs::read(&share_file).unwrap(), fs::read(job.out_dir.join("program.dat")).unwrap());
+        let status: StatusView = d.get("/v1/status").unwrap();
+        assert!(status.spool_backlog.is_empty());
+        assert_eq!(status.jobs.get("done"), Some(&1));
+        d.stop();
+    });
+
+    knitd_test!(the_share_missing_then_back_gets_the_dat_once_intact, |dir| {
+        let d = Daemon::start(config(dir, true), backends(Arc::new(FakePlanner), FakeKnitter { passes: 1, stepped: false }));
+        let mut events = d.events();
+        drop_design(&dir.join("inbox"), "coat", "name = 'coat'\n");
+        let job = d.wait_for("planned", |j| j.state == JobState::Planned);
+        let status: StatusView = eventually("a failed delivery attempt", || {
+            let s: StatusView = d.get("/v1/status").unwrap();
+            (s.spool_backlog.len() == 1 && s.spool_backlog[0].attempts >= 2).then_some(s)
+        });
+        assert!(status.spool_backlog[0].last_error.as_deref().unwrap().contains("missing"));
+        fs::create_dir(dir.join("share")).unwrap();
+        let name = format!("{}.dat", job.id);
+        eventually("delivery", || {
+            let s: StatusView = d.get("/v1/status").unwrap();
+            s.spool_backlog.is_empty().then_some(())
+        });
+        let names: Vec<_> = fs::read_dir(dir.join("share")).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, vec![std::ffi::OsString::from(&name)], "one file, no temporary left");
+        assert_eq!(fs::read(dir.join("share").join(&name)).unwrap(), fs::read(job.out_dir.join("program.dat")).unwrap());
+        // Restart: nothing is delivered again.
+        d.stop();
+        let before = fs::metadata(dir.join("share").join(&name)).unwrap().modified().unwrap();
+        let d = Daemon::start(config(dir, true), backends(Arc::new(FakePlanner), FakeKnitter { passes: 1, stepped: false }));
+        let detail: JobDetail = d.get(&format!("/v1/jobs/{}", job.id)).unwrap();
+        assert_eq!(detail.deliveries.len(), 1);
+        assert!(detail.deliveries[0].delivered);
+        let mut delivered = 0;
+        while let Ok(ev) = events.try_recv() {
+            delivered += matches!(ev, DaemonEvent::Delivery { delivered: true, .. }) as u32;
+        }
+        assert_eq!(delivered, 1);
+        assert_eq!(before, fs::metadata(dir.join("share").join(&name)).unwrap().modified().unwrap());
+        d.stop();
+    });
+
+    knitd_test!(malformed_designs_fail_with_their_message_while_a_good_job_knits, |dir| {
+        let d = Daemon::start(config(dir, false), backends(Arc::new(FakePlanner), FakeKnitter { passes: 4, stepped: true }));
+        drop_design(&dir.join("inbox"), "good", "name = 'good'\n");
+        let good = d.wait_for("planned", |j| j.name == "good" && j.state == JobState::Planned);
+        let _: Job = d.post(&format!("/v1/jobs/{}/knit", good.id), &KnitBody { machine: "m1".into(), auto_confirm: false }).unwrap();
+        d.command(&good.id, OperatorCommand::Step);
+        let bad = [
+            ("bad-toml", "fail: design.toml line 2: expected `=`"),
+            ("no-mesh", "fail: garment.obj not found"),
+            ("not-disk", "fail: the garment mesh is not a disk (2 boundary loops)"),
+            ("too-wide", "fail: the map is 240 wales wide; the kh868 has 200 needles"),
+        ];
+        for (name, toml) in bad {
+            drop_design(&dir.join("inbox"), name, toml);
+        }
+        // A folder with only a .ready marker and no design.toml fails too.
+        fs::create_dir(dir.join("inbox/empty")).unwrap();
+        fs::write(dir.join("inbox/empty/.ready"), "").unwrap();
+        for (name, toml) in bad {
+            let job = d.wait_for(name, |j| j.name == name && j.state == JobState::Failed);
+            let text = fs::read_to_string(dir.join("failed").join(name).join("error.txt")).unwrap();
+            let msg = toml.strip_prefix("fail: ").unwrap();
+            assert!(text.contains(msg) && text.contains(&format!("fix: {msg}")), "{text}");
+            assert_eq!(fs::read_to_string(dir.join("failed").join(name).join("design.toml")).unwrap(), toml, "untouched");
+            assert_eq!(job.error.as_deref(), Some(msg));
+        }
+        d.wait_for("empty failed", |j| j.name == "empty" && j.state == JobState::Failed);
+        assert!(fs::read_to_string(dir.join("failed/empty/error.txt")).unwrap().contains("design.toml"));
+        let j = d.wait_for("good still knitting", |j| j.id == good.id);
+        assert_eq!(j.state, JobState::Knitting);
+        for _ in 0..3 {
+            d.command(&good.id, OperatorCommand::Step);
+        }
+        let done = d.wait_for("good done", |j| j.id == good.id && j.state == JobState::Done);
+        assert_eq!(done.cursor_pass, Some(3));
+        d.stop();
+    });
+
+    knitd_test!(same_names_and_slow_copies, |dir| {
+        let mut c = config(dir, false);
+        c.inbox.settle_seconds = 2.0;
+        let d = Daemon::start(c, backends(Arc::new(FakePlanner), FakeKnitter { passes: 1, stepped: false }));
+        let inbox = dir.join("inbox");
+        drop_design(&inbox, "twin", "name = 'twin'\n");
+        d.wait_for("first twin", |j| j.name == "twin" && j.state == JobState::Planned);
+        drop_design(&inbox, "twin", "name = 'twin'\n");
+        eventually("second twin", || (d.jobs().iter().filter(|j| j.name == "twin" && j.state == JobState::Planned).count() == 2).then_some(()));
+        // A slow copy without marker: design.toml first, the mesh in pieces.
+        let slow = inbox.join("slow");
+        fs::create_dir(&slow).unwrap();
+        fs::write(slow.join("design.toml"), "name = 'slow'\n").unwrap();
+        let mut mesh = String::new();
+        for i in 0..8 {
+            mesh.push_str(&format!("v {i} 0 0\n"));
+            fs::write(slow.join("garment.obj"), &mesh).unwrap();
+            assert!(!d.jobs().iter().any(|j| j.name == "slow"), "taken while still being copied");
+            std::thread::sleep(Duration::from_millis(150));
+        }
+        let job = d.wait_for("slow planned", |j| j.name == "slow" && j.state == JobState::Planned);
+        assert_eq!(fs::read_to_string(job.design_dir.join("garment.obj")).unwrap(), mesh);
+        let ids: std::collections::HashSet<_> = d.jobs().into_iter().map(|j| j.id).collect();
+        assert_eq!(ids.len(), 3);
+        d.stop();
+    });
+
+    knitd_test!(crash_while_planning_and_knitting_then_restart, |dir| {
+        let hung = Arc::new(AtomicU32::new(0));
+        fs::create_dir(dir.join("share")).unwrap();
+        // First life: killed while knitting, after pass 1.
+        let d = Daemon::start(config(dir, true), backends(Arc::new(FakePlanner), FakeKnitter { passes: 5, stepped: true }));
+        drop_design(&dir.join("inbox"), "knit-me", "name = 'k'\n");
+        let knit = d.wait_for("planned", |j| j.state == JobState::Planned);
+        let _: Job = d.post(&format!("/v1/jobs/{}/knit", knit.id), &KnitBody { machine: "m1".into(), auto_confirm: false }).unwrap();
+        d.command(&knit.id, OperatorCommand::Step);
+        d.command(&knit.id, OperatorCommand::Step);
+        d.wait_for("cursor at pass 1", |j| j.id == knit.id && j.cursor_pass == Some(1));
+        d.crash();
+        // Second life with a planner that never finishes: crash while planning.
+        let d = Daemon::start(config(dir, true), backends(Arc::new(HangingPlanner(Arc::clone(&hung))), FakeKnitter { passes: 5, stepped: true }));
+        drop_design(&dir.join("inbox"), "plan-me", "name = 'p'\n");
+        let plan = d.wait_for("planning", |j| j.name == "plan-me" && j.state == JobState::Planning);
+        eventually("planner running", || (hung.load(Ordering::SeqCst) == 1).then_some(()));
+        d.crash();
+        // Third life: planning is redone, knitting waits for the operator at its saved course.
+        let d = Daemon::start(config(dir, true), backends(Arc::new(FakePlanner), FakeKnitter { passes: 5, stepped: true }));
+        let replanned = d.wait_for("replanned", |j| j.id == plan.id && j.state == JobState::Planned);
+        assert_eq!(replanned.plan_attempts, 2);
+        let k = d.wait_for("interrupted", |j| j.id == knit.id);
+        assert_eq!((k.state, k.cursor_pass), (JobState::Interrupted, Some(1)));
+        assert_eq!(d.jobs().len(), 2, "nothing lost, nothing duplicated");
+        let mut events = d.events();
+        d.command(&knit.id, OperatorCommand::ConfirmResume);
+        for _ in 0..3 {
+            d.command(&knit.id, OperatorCommand::Step);
+        }
+        d.wait_for("done", |j| j.id == knit.id && j.state == JobState::Done);
+        let mut passes = Vec::new();
+        while let Ok(ev) = events.try_recv() {
+            if let DaemonEvent::Knit { event: KnitEvent::PassDone { pass, .. }, .. } = ev {
+                passes.push(pass);
+            }
+        }
+        assert_eq!(passes, vec![2, 3, 4], "resumed at the saved course, no pass twice");
+        // Each DAT once on the share.
+        eventually("both DATs", || (fs::read_dir(dir.join("share")).unwrap().count() == 2).then_some(()));
+        d.stop();
+    });
+
+    knitd_test!(api_errors_and_token, |dir| {
+        let mut c = config(dir, false);
+        c.api.token = Some("s3cret".into());
+        let d = Daemon::start(c, backends(Arc::new(FakePlanner), FakeKnitter { passes: 1, stepped: false }));
+        let addr = d.svc().addr;
+        for token in [None, Some("wrong".to_string())] {
+            let client = ApiClient::new(addr, token);
+            match d.rt.block_on(client.get::<StatusView>("/v1/status")) {
+                Err(DaemonError::Api { status, .. }) => assert_eq!(status, 401),
+                other => panic!("expected 401, got {other:?}"),
+            }
+        }
+        let status: StatusView = d.get("/v1/status").unwrap();
+        assert_eq!(status.machines.len(), 1);
+        match d.get::<JobDetail>("/v1/jobs/nope") {
+            Err(DaemonError::Api { status, .. }) => assert_eq!(status, 404),
+            other => panic!("expected 404, got {other:?}"),
+        }
+        drop_design(&dir.join("inbox"), "x", "name = 'x'\n");
+        let job = d.wait_for("planned", |j| j.state == JobState::Planned);
+        match d.post::<Job>(&format!("/v1/jobs/{}/knit", job.id), &KnitBody { machine: "nope".into(), auto_confirm: false }) {
+            Err(DaemonError::Api { status, .. }) => assert_eq!(status, 404),
+            other => panic!("expected 404, got {other:?}"),
+        }
+        match d.post::<Job>(&format!("/v1/jobs/{}/command", job.id), &OperatorCommand::Pause) {
+            Err(DaemonError::Api { status, hint, .. }) => {
+                assert_eq!(status, 409);
+                assert!(hint.contains("knitd ctl knit"));
+            }
+            other => panic!("expected 409, got {other:?}"),
+        }
+        d.stop();
+    });
+}
