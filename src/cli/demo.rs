@@ -47,6 +47,8 @@ listen = "127.0.0.1:0"
 name = "mock"
 profile = "kh868"
 port = "mock"
+# A fast carriage, so the demo does not take as long as real knitting.
+mock_speed = 2000.0
 "#;
 
 pub fn run(args: Args) -> miette::Result<()> {

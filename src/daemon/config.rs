@@ -119,10 +119,17 @@ pub struct MachineConfig {
     pub profile: String,
     /// Serial device (e.g. `/dev/kh868`) or `mock` for the built-in mock machine.
     pub port: String,
+    /// Carriage speed of the mock machine in needles per second (only for `port = "mock"`).
+    #[serde(default = "default_mock_speed")]
+    pub mock_speed: f64,
 }
 
 fn default_profile() -> String {
     "kh868".to_string()
+}
+
+fn default_mock_speed() -> f64 {
+    150.0
 }
 
 impl Default for PathsConfig {
@@ -261,6 +268,12 @@ impl Config {
                     m.name
                 )));
             }
+            if !(m.mock_speed.is_finite() && m.mock_speed > 0.0) {
+                return Err(invalid(format!(
+                    "machine {:?}: mock_speed must be a positive number",
+                    m.name
+                )));
+            }
             if !seen.insert(&m.name) {
                 return Err(invalid(format!("machine {:?} is defined twice", m.name)));
             }
@@ -329,6 +342,7 @@ mod tests {
             name: "kh868".into(),
             profile: "kh868".into(),
             port: "/dev/kh868".into(),
+            mock_speed: 150.0,
         });
         assert_eq!(config, expected);
     }

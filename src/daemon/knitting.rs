@@ -500,6 +500,7 @@ mod tests {
             name: "m".into(),
             profile: "kh868".into(),
             port: "mock".into(),
+            mock_speed: 150.0,
         }];
         let hub = MachineHub::new(
             &machines,

@@ -212,6 +212,7 @@ mod inproc {
             name: "m1".into(),
             profile: "kh868".into(),
             port: "mock".into(),
+            mock_speed: 150.0,
         });
         c
     }
@@ -709,7 +710,7 @@ mod proc_util {
              [inbox]\npoll_seconds = 0.1\nsettle_seconds = 3.0\n\
              [share]\ndir = \"share\"\nretry_initial_seconds = 0.1\nretry_max_seconds = 0.5\n\
              [api]\nlisten = \"127.0.0.1:0\"\n\
-             [[machine]]\nname = \"mock\"\nport = \"mock\"\n{extra}"
+             [[machine]]\nname = \"mock\"\nport = \"mock\"\nmock_speed = 1000.0\n{extra}"
         );
         fs::write(&path, text).unwrap();
         path
@@ -957,13 +958,9 @@ mod full {
             copy_tree(&design, &staging);
             fs::write(staging.join(".ready"), "").unwrap();
             fs::rename(&staging, dir.join("inbox/default")).unwrap();
-            eventually("planning", || {
-                serve
-                    .jobs()
-                    .iter()
-                    .any(|j| state_of(j) == "planning")
-                    .then_some(())
-            });
+            // Kill as soon as the design is claimed: usually while planning; if planning was
+            // quicker than that, the restart must still find exactly one planned job.
+            eventually("claimed", || (!serve.jobs().is_empty()).then_some(()));
             serve.signal(Signal::SIGKILL);
             drop(serve);
             let mut serve = Serve::start(&config);
