@@ -22,6 +22,7 @@
 //! its location.
 
 pub mod locate;
+pub mod plan;
 
 use faer::prelude::Solve;
 use faer::sparse::{SparseColMat, Triplet};
@@ -100,6 +101,28 @@ pub enum CompensateError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Pattern(#[from] PatternError),
+
+    #[error("the field source could not be placed on the inverse geometry M̃")]
+    #[diagnostic(help(
+        "the source did not resolve on the garment; check [field] source in design.toml"
+    ))]
+    SourceLost,
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Field(#[from] crate::field::FieldError),
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Stitch(#[from] crate::stitch::StitchError),
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Courses(#[from] crate::courses::CourseError),
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Tiling(#[from] crate::tiling::TilingError),
 }
 
 /// Anything that gives a triangle's course direction (∇F): the field stage's frames, or a bare
@@ -111,6 +134,12 @@ pub trait CourseDirection {
 impl CourseDirection for Vector3<f64> {
     fn course_direction(&self) -> Vector3<f64> {
         *self
+    }
+}
+
+impl CourseDirection for crate::field::Frame {
+    fn course_direction(&self) -> Vector3<f64> {
+        self.course
     }
 }
 
