@@ -286,7 +286,9 @@ fn targets<F: CourseDirection>(
             let n = cross / (2.0 * area);
             let d = frames[t].course_direction();
             let mut course = d - n * d.dot(&n);
-            if !(course.norm() > 1e-9 * d.norm().max(1e-300)) || !course.norm().is_finite() {
+            let tangent = course.norm();
+            // NaN-safe: a NaN length fails `is_finite` and takes the fallback too.
+            if !tangent.is_finite() || tangent <= 1e-9 * d.norm().max(1e-300) {
                 fallback += 1;
                 course = b - a;
             }

@@ -169,9 +169,8 @@ fn bench_compensation(args: &Args, lib: &PatternLibrary) -> miette::Result<()> {
         })
         .collect();
     let scales = scales_from_levels(&levels, lib)?;
-    let (solved, wall, cpu) = timed(|| {
-        solve_inverse_geometry(&mesh, &frames, &scales, &CompensateOptions::default())
-    });
+    let (solved, wall, cpu) =
+        timed(|| solve_inverse_geometry(&mesh, &frames, &scales, &CompensateOptions::default()));
     let solved = solved?;
     println!(
         "compensation: {} triangles, {} vertices: {wall:.3} s (cpu {}), {} iterations, last move {:.2e} mm",

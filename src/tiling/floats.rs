@@ -371,7 +371,7 @@ mod tests {
         let changed = break_long_floats(&mut m, 5);
         let r = analyse(&m, 5);
         assert!(r.ok(), "{:?}", r.over_limit);
-        assert!(changed >= 3 && changed <= 6, "{changed}");
+        assert!((3..=6).contains(&changed), "{changed}");
         // The firm yarn now floats over the tie-ins, one stitch each.
         assert_eq!(r.longest_in_course_firm, 1);
         let mut fine = map(&["SFSF"]);

@@ -396,7 +396,7 @@ mod tests {
         assert!(report.regions[0].singular_vertices > 10);
         assert!(report.seam_mst.edges > 0);
         assert!(
-            (report.seam_mst.mm as f64) < 0.6 * report.seam_bfs.mm,
+            report.seam_mst.mm < 0.6 * report.seam_bfs.mm,
             "{what}: MST {:?} vs BFS {:?}",
             report.seam_mst,
             report.seam_bfs

@@ -214,7 +214,7 @@ pub fn plan_cuts(
         }
     }
     let mut candidates: Vec<((u32, u32), (f64, u32))> = best.into_iter().collect();
-    candidates.sort_unstable_by(|x, y| x.0.cmp(&y.0));
+    candidates.sort_unstable_by_key(|c| c.0);
     let mut graph: UnGraph<(), (f64, u32)> =
         UnGraph::with_capacity(terminals as usize, candidates.len());
     for _ in 0..terminals {

@@ -88,8 +88,8 @@ impl SyntheticSheet {
             }
             let (mut ia, mut ib) = (0usize, 0usize);
             let right_is_long = nb >= na;
-            for t in 0..=few {
-                for _ in 0..at[t] {
+            for (t, &pairs_here) in at.iter().enumerate() {
+                for _ in 0..pairs_here {
                     for _ in 0..2 {
                         if right_is_long {
                             faces.push((
