@@ -1,9 +1,25 @@
-//! `knitd bench`.
+//! `knitd bench`: benchmarks that print figures (not tests). Each case is a subcommand whose
+//! implementation lives with the code it measures.
 
 /// Options of `knitd bench`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    #[command(subcommand)]
+    pub case: Case,
+}
 
-pub fn run(_args: Args) -> miette::Result<()> {
-    Err(miette::miette!("`knitd bench` is not built yet"))
+/// The benchmark cases.
+#[derive(Debug, clap::Subcommand)]
+pub enum Case {
+    /// Field → wale curves → stitch mesh → knitting map on a hemisphere at the paper's scale.
+    Pipeline(crate::stitch::bench::PipelineArgs),
+    // `knitd bench tiling` (tiling engineer): add `Tiling(crate::tiling::bench::Args)` here.
+    // `knitd bench serial` (serial engineer): add `Serial(crate::machine::...::bench::Args)` here.
+}
+
+pub fn run(args: Args) -> miette::Result<()> {
+    match args.case {
+        Case::Pipeline(a) => crate::stitch::bench::run(a),
+        // Dispatch of further cases goes here, one arm each.
+    }
 }

@@ -17,7 +17,9 @@ pub enum RenderError {
     #[diagnostic(help("plan a design that produces stitches first"))]
     Empty { wales: u32, courses: u32 },
 
-    #[error("a {width} × {height} pixel picture is larger than the limit of {limit} pixels per side")]
+    #[error(
+        "a {width} × {height} pixel picture is larger than the limit of {limit} pixels per side"
+    )]
     #[diagnostic(help("lower RenderOptions::cell_px or max_side_px"))]
     TooLarge { width: u64, height: u64, limit: u32 },
 
@@ -165,7 +167,10 @@ mod tests {
         assert_eq!(img.height(), map.courses * cell);
         // Some apex is drawn red.
         assert!(img.pixels().any(|p| *p == APEX));
-        assert_eq!(png, knitting_map_png(&map, &RenderOptions::default()).unwrap());
+        assert_eq!(
+            png,
+            knitting_map_png(&map, &RenderOptions::default()).unwrap()
+        );
     }
 
     #[test]

@@ -1,1 +1,232 @@
-//! Integration tests: pipeline.
+//! Integration tests: pipeline (field → wale curves → stitch mesh → knitting map) on the
+//! procedural garments.
+
+use knitd::courses::{knitting_map, CourseParams, CourseReport};
+use knitd::field::{prepare_field, FieldSource};
+use knitd::knitmap::{KnittingMap, StitchKind, StitchMesh};
+use knitd::mesh::shapes::{Hemisphere, Shape, Sheet, Sleeve, TriplePeak};
+use knitd::mesh::TriMesh;
+use knitd::progress::NoProgress;
+use knitd::render::{knitting_map_png, RenderOptions};
+use knitd::stitch::{build_stitch_mesh, wale_curves, StitchMeshBuild, StitchParams};
+use nalgebra::Vector3;
+
+struct Plan {
+    mesh: TriMesh,
+    build: StitchMeshBuild,
+    map: KnittingMap,
+    stitch_mesh: StitchMesh,
+    report: CourseReport,
+}
+
+fn plan(shape: Shape, source: FieldSource, s_w: f64, s_h: f64, diffusion: bool) -> Plan {
+    let input = shape.build().expect("shape builds");
+    let field = prepare_field(&input, &source, s_w).expect("field");
+    let curves = wale_curves(&field.mesh, &field.distance, s_w, s_h).expect("wale curves");
+    let mut params = StitchParams::new(s_w, s_h);
+    params.apex_diffusion = diffusion;
+    let build = build_stitch_mesh(&curves, &params, &NoProgress).expect("stitch mesh");
+    let (map, stitch_mesh, report) =
+        knitting_map(&build, &CourseParams::default(), &NoProgress).expect("knitting map");
+    Plan {
+        mesh: field.mesh,
+        build,
+        map,
+        stitch_mesh,
+        report,
+    }
+}
+
+/// Everything the issue asks of a knitting map, on one plan.
+fn check_knittable(p: &Plan) {
+    let map = &p.map;
+    // Courses are contiguous runs with one stitch per wale, every stitch in exactly one course
+    // listed once, directions alternating along regions, end adjacent to next start, apexes
+    // paired at course ends.
+    map.check_invariants(Some(&p.stitch_mesh))
+        .unwrap_or_else(|e| panic!("invariant: {e}"));
+    assert_eq!(map.stitches.len(), p.stitch_mesh.faces.len());
+    // Every face is a quad or a triangle; triangles are exactly the apexes.
+    for (s, f) in map.stitches.iter().zip(&p.stitch_mesh.faces) {
+        assert_eq!(&s.vertices, f);
+        match s.kind {
+            StitchKind::Apex => assert_eq!(f.len(), 3),
+            _ => assert_eq!(f.len(), 4),
+        }
+    }
+    let tris = p.stitch_mesh.faces.iter().filter(|f| f.len() == 3).count();
+    assert_eq!(tris % 2, 0, "triangles come in pairs");
+    // Bridges respect λ, or the strip reports its enlargement.
+    let lambda0 = p.build.params.lambda_mm();
+    for (s, i, j) in p.build.bridges() {
+        let strip = &p.build.strips[s as usize];
+        let len = (p.build.position(strip.lower, i) - p.build.position(strip.upper, j)).norm();
+        assert!(
+            len < strip.lambda_mm,
+            "bridge {len} ≥ λ {}",
+            strip.lambda_mm
+        );
+        if len >= lambda0 {
+            assert!(p
+                .build
+                .report
+                .lambda_enlargements
+                .iter()
+                .any(|e| e.lower_curve == strip.lower && e.upper_curve == strip.upper));
+        }
+    }
+    // Stitch count within 10 % of area / (s_w·s_h) (supports excluded: they are off-surface).
+    let params = &p.build.params;
+    let expected = p.mesh.area() / (params.stitch_width_mm * params.stitch_height_mm);
+    let got = (map.stitches.len() - p.report.supports) as f64;
+    assert!(
+        (got - expected).abs() <= 0.1 * expected,
+        "{got} stitches, expected {expected:.0} ± 10 %"
+    );
+}
+
+#[test]
+fn flat_sheet() {
+    let p = plan(
+        Shape::Sheet(Sheet {
+            width_mm: 120.0,
+            height_mm: 80.0,
+            edge_mm: 4.0,
+        }),
+        FieldSource::Point(Vector3::new(0.0, 40.0, 0.0)),
+        3.0,
+        2.0,
+        true,
+    );
+    check_knittable(&p);
+}
+
+#[test]
+fn hemisphere_point_source() {
+    let p = plan(
+        Shape::Hemisphere(Hemisphere {
+            radius_mm: 60.0,
+            edge_mm: 3.0,
+        }),
+        FieldSource::Point(Vector3::new(60.0, 0.0, 0.0)),
+        3.0,
+        2.0,
+        true,
+    );
+    check_knittable(&p);
+    assert!(p.report.apexes > 0);
+}
+
+#[test]
+fn hemisphere_boundary_source_is_cut_and_knittable() {
+    let p = plan(
+        Shape::Hemisphere(Hemisphere {
+            radius_mm: 60.0,
+            edge_mm: 3.0,
+        }),
+        FieldSource::Boundary,
+        3.0,
+        2.0,
+        true,
+    );
+    check_knittable(&p);
+}
+
+#[test]
+fn triple_peak_point_source() {
+    let p = plan(
+        Shape::TriplePeak(TriplePeak {
+            size_mm: 160.0,
+            height_mm: 50.0,
+            edge_mm: 4.0,
+        }),
+        FieldSource::Point(Vector3::new(-80.0, -80.0, 0.0)),
+        3.0,
+        2.0,
+        true,
+    );
+    check_knittable(&p);
+}
+
+#[test]
+fn cut_cylinder_sleeve() {
+    let p = plan(
+        Shape::Sleeve(Sleeve {
+            length_mm: 150.0,
+            radius_start_mm: 40.0,
+            radius_end_mm: 30.0,
+            edge_mm: 4.0,
+        }),
+        FieldSource::Plane {
+            point: Vector3::zeros(),
+            normal: Vector3::new(0.0, 0.0, 1.0),
+        },
+        3.0,
+        2.0,
+        true,
+    );
+    check_knittable(&p);
+}
+
+#[test]
+fn apex_diffusion_spreads_apexes_on_the_hemisphere() {
+    let shape = || {
+        Shape::Hemisphere(Hemisphere {
+            radius_mm: 60.0,
+            edge_mm: 3.0,
+        })
+    };
+    let source = || FieldSource::Point(Vector3::new(60.0, 0.0, 0.0));
+    let on = plan(shape(), source(), 3.0, 2.0, true);
+    let off = plan(shape(), source(), 3.0, 2.0, false);
+    let (a, b) = (on.build.report.apex_spacing, off.build.report.apex_spacing);
+    assert!(a.mean_mm > b.mean_mm, "diffusion on: {a:?}; off: {b:?}");
+}
+
+#[test]
+fn same_design_gives_byte_identical_outputs() {
+    let run = || {
+        let p = plan(
+            Shape::Hemisphere(Hemisphere {
+                radius_mm: 40.0,
+                edge_mm: 3.0,
+            }),
+            FieldSource::Boundary,
+            3.0,
+            2.0,
+            true,
+        );
+        (
+            p.map.to_json_bytes().expect("json"),
+            p.stitch_mesh.to_obj_bytes(),
+            knitting_map_png(&p.map, &RenderOptions::default()).expect("png"),
+        )
+    };
+    assert_eq!(run(), run());
+}
+
+knitd_test!(bench_pipeline_runs_and_prints_figures, |_dir| {
+    let out = crate::util::knitd()
+        .args([
+            "bench",
+            "pipeline",
+            "--triangles",
+            "3000",
+            "--radius-mm",
+            "40",
+            "--stitch-width-mm",
+            "3",
+            "--stitch-height-mm",
+            "2",
+        ])
+        .output()
+        .expect("run knitd");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("stitches/s"), "{text}");
+    assert!(text.contains("stitch mesh"), "{text}");
+});
