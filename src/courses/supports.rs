@@ -11,7 +11,8 @@ use super::{Courses, OutFace, VertexKey, NONE};
 use crate::knitmap::{Direction, StitchKind};
 use crate::stitch::{FaceShape, StitchMeshBuild};
 
-#[allow(clippy::too_many_arguments)]
+// `c` indexes several parallel tables (succ, courses, pred), so a range loop is clearest.
+#[allow(clippy::too_many_arguments, clippy::needless_range_loop)]
 pub(crate) fn add(
     build: &StitchMeshBuild,
     next_in_strip: &[u32],
