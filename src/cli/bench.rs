@@ -13,13 +13,15 @@ pub struct Args {
 pub enum Case {
     /// Field → wale curves → stitch mesh → knitting map on a hemisphere at the paper's scale.
     Pipeline(crate::stitch::bench::PipelineArgs),
-    // `knitd bench tiling` (tiling engineer): add `Tiling(crate::tiling::bench::Args)` here.
+    /// Stitch-size compensation and SJJ tiling (MST and BFS) with floats, ~800k stitches.
+    Tiling(crate::tiling::bench::Args),
     // `knitd bench serial` (serial engineer): add `Serial(crate::machine::...::bench::Args)` here.
 }
 
 pub fn run(args: Args) -> miette::Result<()> {
     match args.case {
         Case::Pipeline(a) => crate::stitch::bench::run(a),
+        Case::Tiling(a) => crate::tiling::bench::run(a),
         // Dispatch of further cases goes here, one arm each.
     }
 }
