@@ -451,6 +451,91 @@ mod tests {
     }
 
     #[test]
+    fn mst_seams_run_only_along_the_tree_paths() {
+        let sheet = SyntheticSheet::new(&triple_peak_heights(60, 40.0, 1.0), 1.25, 1.0);
+        let levels = vec![2u8; sheet.map.stitches.len()];
+        let topo = Topology::build(&sheet.map, &sheet.mesh).unwrap();
+        let (region_of, regions) = segment(&topo, &levels);
+        let boundary = boundary_vertices(&topo, &region_of, sheet.mesh.vertices.len());
+        let lib = lib();
+        let p = lib.for_level(2).unwrap();
+        let size = TileSize {
+            rows: p.rows() as i64,
+            cols: p.cols() as i64,
+        };
+        let n = sheet.map.stitches.len();
+        let mut cut = vec![false; topo.edge_vertices.len()];
+        let mut scratch = seams::Scratch::new(sheet.mesh.vertices.len());
+        let st = &sheet.map.stitches;
+        let summary = seams::plan_cuts(
+            &topo,
+            st,
+            &region_of,
+            0,
+            &regions[0],
+            &boundary,
+            size,
+            &mut scratch,
+            &mut cut,
+        );
+        assert!(summary.singular_vertices > 0 && summary.cut_edges > 0);
+        let (mut coords, mut assigned) = (vec![[0u32; 2]; n], vec![false; n]);
+        flood::flood_region(
+            &topo,
+            st,
+            &region_of,
+            0,
+            &regions[0],
+            size,
+            Some(&cut),
+            &mut coords,
+            &mut assigned,
+        );
+        assert!(assigned.iter().all(|&a| a));
+        let mut seam = Vec::new();
+        flood::measure_seam(
+            &topo,
+            st,
+            &region_of,
+            0,
+            &regions[0],
+            size,
+            &coords,
+            Some(&mut seam),
+        );
+        assert!(!seam.is_empty());
+        for [a, b] in seam {
+            let e = topo
+                .edges_at(a as usize)
+                .iter()
+                .find(|&&e| topo.other_end(e as usize, a) == b)
+                .copied()
+                .unwrap();
+            assert!(cut[e as usize], "seam edge {a}-{b} is not on an MST path");
+        }
+    }
+
+    #[test]
+    fn apex_pairs_are_singular_only_when_the_tile_has_no_row_period_of_two() {
+        // One strip gets two more samples than its neighbours: an apex pair, whose tip vertex
+        // adds two rows going around it.
+        let sheet = SyntheticSheet::new(&[10.0, 10.0, 12.0, 12.0], 1.25, 1.0);
+        let topo = Topology::build(&sheet.map, &sheet.mesh).unwrap();
+        let st = &sheet.map.stitches;
+        let holonomies: Vec<(i64, i64)> = (0..sheet.mesh.vertices.len() as u32)
+            .filter_map(|v| seams::holonomy(&topo, st, v))
+            .filter(|&h| h != (0, 0))
+            .collect();
+        assert_eq!(holonomies.len(), 1, "{holonomies:?}");
+        assert_eq!(holonomies[0].0.abs(), 2);
+        assert_eq!(holonomies[0].1, 0);
+        let two = TileSize { rows: 2, cols: 3 };
+        let three = TileSize { rows: 3, cols: 3 };
+        assert!(two.is_trivial(holonomies[0]));
+        assert!(!three.is_trivial(holonomies[0]));
+    }
+
+    #[test]
     fn bad_inputs_are_rejected() {
         let sheet = SyntheticSheet::new(&[6.0; 4], 1.25, 1.0);
         let n = sheet.map.stitches.len();
