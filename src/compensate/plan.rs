@@ -231,3 +231,55 @@ pub fn plan_sjj(
         },
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::shapes::Sheet;
+
+    #[test]
+    fn sources_follow_the_mesh_onto_the_inverse_geometry() {
+        let mesh = Sheet {
+            width_mm: 100.0,
+            height_mm: 40.0,
+            edge_mm: 5.0,
+        }
+        .build()
+        .unwrap();
+        let frames = vec![Vector3::x(); mesh.triangle_count()];
+        let scales = vec![(1.25, 1.0); mesh.triangle_count()];
+        let tilde =
+            super::super::inverse_geometry(&mesh, &frames, &scales, &CompensateOptions::default())
+                .unwrap();
+        // The pinned vertex stays put and a uniform scale is reproduced exactly, so positions
+        // scale about it.
+        let pin = mesh.positions[0];
+        let scaled = |p: Vector3<f64>| Vector3::new(pin.x + 1.25 * (p.x - pin.x), p.y, p.z);
+        for (a, b) in mesh.positions.iter().zip(&tilde.positions) {
+            assert!((scaled(*a) - b).norm() < 1e-6, "{a} → {b}");
+        }
+        assert_eq!(
+            source_on_tilde(&mesh, &tilde, &FieldSource::Boundary).unwrap(),
+            FieldSource::Boundary
+        );
+        let chain = FieldSource::Vertices(vec![0, 1, 2]);
+        assert_eq!(source_on_tilde(&mesh, &tilde, &chain).unwrap(), chain);
+        let point = Vector3::new(40.0, 0.0, 0.0);
+        let FieldSource::Point(p) =
+            source_on_tilde(&mesh, &tilde, &FieldSource::Point(point)).unwrap()
+        else {
+            panic!("a point stays a point");
+        };
+        assert!((p - scaled(point)).norm() < 1e-6, "{p}");
+        let plane = FieldSource::Plane {
+            point: Vector3::new(50.0, 0.0, 0.0),
+            normal: Vector3::new(2.0, 0.0, 0.0),
+        };
+        let FieldSource::Plane { point, normal } = source_on_tilde(&mesh, &tilde, &plane).unwrap()
+        else {
+            panic!("a plane stays a plane");
+        };
+        assert!((point.x - scaled(Vector3::new(50.0, 0.0, 0.0)).x).abs() < 1e-6);
+        assert!((normal - Vector3::x()).norm() < 1e-9, "{normal}");
+    }
+}

@@ -13,6 +13,8 @@ use knitd::tiling::floats::{analyse, break_long_floats};
 use knitd::tiling::patterns::{PatternOverride, StitchSize};
 use knitd::tiling::PatternLibrary;
 
+use crate::util::knitd;
+
 fn library() -> PatternLibrary {
     PatternLibrary::bundled().expect("bundled library")
 }
@@ -249,4 +251,28 @@ fn floats_on_a_real_map_are_reported_and_broken() {
         after.longest_in_course_soft
     );
     assert!(after.over_limit.len() < before.over_limit.len());
+}
+
+#[test]
+fn bench_tiling_runs_and_prints_figures() {
+    let out = knitd()
+        .args([
+            "bench",
+            "tiling",
+            "--stitches",
+            "6000",
+            "--triangles",
+            "600",
+        ])
+        .output()
+        .expect("run knitd bench tiling");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for figure in ["compensation:", "tile (Mst):", "tile (Bfs):", "floats:"] {
+        assert!(stdout.contains(figure), "missing {figure:?} in:\n{stdout}");
+    }
 }
