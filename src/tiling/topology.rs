@@ -172,3 +172,65 @@ impl Topology {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::knitmap::{Stitch, StitchKind, KNITTING_MAP_FORMAT};
+    use nalgebra::Vector3;
+
+    fn map_of(faces: &[&[u32]]) -> KnittingMap {
+        KnittingMap {
+            format: KNITTING_MAP_FORMAT.into(),
+            stitch_width_mm: 1.0,
+            stitch_height_mm: 1.0,
+            wales: faces.len() as u32,
+            courses: 1,
+            stitches: faces
+                .iter()
+                .enumerate()
+                .map(|(w, f)| Stitch {
+                    course: 0,
+                    wale: w as u32,
+                    kind: StitchKind::Quad,
+                    vertices: f.to_vec(),
+                    level: 0,
+                    pattern: None,
+                    pattern_coord: [0, 0],
+                    yarn: Default::default(),
+                })
+                .collect(),
+            course_order: vec![],
+        }
+    }
+
+    fn mesh(n: usize) -> StitchMesh {
+        StitchMesh {
+            vertices: (0..n)
+                .map(|i| Vector3::new(i as f64, (i * i) as f64, 0.0))
+                .collect(),
+            faces: vec![],
+        }
+    }
+
+    #[test]
+    fn shared_edges_link_stitches_and_non_manifold_edges_do_not() {
+        // Two quads sharing edge 1-2, and a third triangle also on edge 1-2 in the second map.
+        let two = map_of(&[&[0, 1, 2, 3], &[1, 4, 5, 2]]);
+        let t = Topology::build(&two, &mesh(6)).unwrap();
+        assert_eq!(t.face_count(), 2);
+        assert_eq!(t.edge_vertices.len(), 7);
+        let across: Vec<u32> = t.sides(0).map(|s| t.side_neighbour[s]).collect();
+        // Sides of stitch 0: 0-1, 1-2, 2-3, 3-0; only 1-2 is shared.
+        assert_eq!(across, vec![NONE, 1, NONE, NONE]);
+        let e = t.side_edge[t.sides(0).start + 1] as usize;
+        assert_eq!(t.edge_vertices[e], [1, 2]);
+        assert_eq!(t.edge_faces[e], [0, 1]);
+        assert_eq!(t.edges_at(1).len(), 3);
+
+        let three = map_of(&[&[0, 1, 2, 3], &[1, 4, 5, 2], &[2, 1, 6]]);
+        let t = Topology::build(&three, &mesh(7)).unwrap();
+        assert!(t.side_neighbour.iter().all(|&g| g == NONE));
+        assert!(t.edge_faces.contains(&[NONE, NONE]));
+    }
+}
