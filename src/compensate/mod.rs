@@ -22,6 +22,7 @@
 //! its location.
 
 pub mod locate;
+pub mod plan;
 
 use faer::prelude::Solve;
 use faer::sparse::{SparseColMat, Triplet};
@@ -100,6 +101,28 @@ pub enum CompensateError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Pattern(#[from] PatternError),
+
+    #[error("the field source could not be placed on the inverse geometry M̃")]
+    #[diagnostic(help(
+        "the source did not resolve on the garment; check [field] source in design.toml"
+    ))]
+    SourceLost,
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Field(#[from] crate::field::FieldError),
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Stitch(#[from] crate::stitch::StitchError),
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Courses(#[from] crate::courses::CourseError),
+
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Tiling(#[from] crate::tiling::TilingError),
 }
 
 /// Anything that gives a triangle's course direction (∇F): the field stage's frames, or a bare
@@ -263,7 +286,9 @@ fn targets<F: CourseDirection>(
             let n = cross / (2.0 * area);
             let d = frames[t].course_direction();
             let mut course = d - n * d.dot(&n);
-            if !(course.norm() > 1e-9 * d.norm().max(1e-300)) || !course.norm().is_finite() {
+            let tangent = course.norm();
+            // NaN-safe: a NaN length fails `is_finite` and takes the fallback too.
+            if !tangent.is_finite() || tangent <= 1e-9 * d.norm().max(1e-300) {
                 fallback += 1;
                 course = b - a;
             }
