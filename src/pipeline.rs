@@ -16,7 +16,9 @@ use thiserror::Error;
 
 use crate::compensate::{self, CompensateError, CompensateOptions, LevelCompensation};
 use crate::courses::{self, CourseError, CourseParams, CourseReport};
+use crate::design::material::MAX_LEVEL;
 use crate::design::{self, Design, DesignError};
+use crate::field::FieldSource;
 use crate::field::{self, CutReport, FieldError, PreparedField};
 use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::machine::outputs::{self, OutputError, OutputFile};
@@ -140,15 +142,267 @@ impl PlanError {
     }
 }
 
+/// Settings of the surface stages (everything from the field to the floats).
+#[derive(Debug, Clone)]
+pub struct SurfaceParams {
+    pub stitch: StitchParams,
+    pub courses: CourseParams,
+    pub compensate: CompensateOptions,
+    /// Build the inverse geometry M̃ when patterns' stitch sizes differ from the standard one
+    /// (off: M̃ = M, for comparisons).
+    pub compensate_enabled: bool,
+    pub tiling: TilingOptions,
+    /// The longest float the target machines allow.
+    pub max_float: u32,
+    /// Tie long floats in at their middle (the report counts the changed stitches).
+    pub break_long_floats: bool,
+}
+
+impl SurfaceParams {
+    /// Defaults for stitch size `s_w × s_h` (mm) and a float limit: apex diffusion and
+    /// compensation on, MST seams, long floats reported but not broken.
+    pub fn new(stitch_width_mm: f64, stitch_height_mm: f64, max_float: u32) -> SurfaceParams {
+        SurfaceParams {
+            stitch: StitchParams::new(stitch_width_mm, stitch_height_mm),
+            courses: CourseParams::default(),
+            compensate: CompensateOptions::default(),
+            compensate_enabled: true,
+            tiling: TilingOptions::default(),
+            max_float,
+            break_long_floats: false,
+        }
+    }
+}
+
+/// What the surface stages produced.
+#[derive(Debug, Clone)]
+pub struct SurfacePlan {
+    /// The garment after the cuts that open closed isocurves, with its field F.
+    pub field: PreparedField,
+    /// The inverse geometry M̃ (connectivity of the cut garment; equal to it when no
+    /// compensation was needed) and the field F̃ on it, which the stitch mesh is built on.
+    pub mesh_tilde: TriMesh,
+    pub distance_tilde: Vec<f64>,
+    pub stitch_mesh: StitchMesh,
+    /// The tiled knitting map.
+    pub map: KnittingMap,
+    pub course_report: CourseReport,
+    /// Material level of every stitch, carried back from M̃.
+    pub stitch_levels: Vec<u8>,
+    pub report: SurfaceReport,
+    /// Seconds per stage.
+    pub timings: BTreeMap<String, f64>,
+}
+
+/// The statistics of the surface stages (the bulk of `report.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct SurfaceReport {
+    pub cuts: Vec<CutReport>,
+    pub compensation: CompensationReport,
+    pub stitch_mesh: StitchReport,
+    pub knitting_map: CourseReport,
+    /// Stitches per (area of M̃ / (s_w·s_h)): 1 for a perfect cover.
+    pub stitch_count_ratio: f64,
+    pub tiling: TilingReport,
+    pub floats: FloatReport,
+    /// Stitches whose yarn was changed to break long floats.
+    pub float_breaks: usize,
+    /// Stitches per material level (0 firm, 1 medium, 2 soft).
+    pub stitches_per_level: Vec<usize>,
+}
+
+/// The compensation part of `report.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct CompensationReport {
+    /// Whether M̃ was built (some pattern's stitch size is not the standard one).
+    pub enabled: bool,
+    pub iterations: usize,
+    pub last_move_mm: f64,
+    /// Per material level: wanted and achieved scales, areas, pattern stitch sizes.
+    pub per_level: Vec<LevelCompensation>,
+}
+
+/// Records each stage's seconds and tells the progress display.
+struct StageClock<'p> {
+    progress: &'p dyn Progress,
+    timings: BTreeMap<String, f64>,
+}
+
+impl StageClock<'_> {
+    fn run<T>(&mut self, name: &str, stage: impl FnOnce() -> T) -> T {
+        let start = Instant::now();
+        let out = stage();
+        let seconds = start.elapsed().as_secs_f64();
+        self.progress.finish_stage(name, seconds);
+        *self.timings.entry(name.to_string()).or_default() += seconds;
+        out
+    }
+}
+
+/// The surface stages on a garment: field (with cuts), compensation (M̃ and F̃), stitch mesh,
+/// knitting map, levels carried back, tiling and floats.
+pub fn plan_surface(
+    garment: &TriMesh,
+    source: &FieldSource,
+    triangle_levels: &[u8],
+    library: &PatternLibrary,
+    params: &SurfaceParams,
+    progress: &dyn Progress,
+) -> Result<SurfacePlan, PlanError> {
+    let mut clock = StageClock {
+        progress,
+        timings: BTreeMap::new(),
+    };
+    library.require_levels(triangle_levels)?;
+    let stitch_width = params.stitch.stitch_width_mm;
+    let prepared = clock.run("field", || {
+        progress.stage("field", 1);
+        field::prepare_field(garment, source, stitch_width)
+    })?;
+    // Cutting only duplicates vertices: triangle t of the cut mesh is triangle t of the garment,
+    // so the per-triangle levels apply to it as they are.
+    let compensated = clock.run("compensation", || {
+        progress.stage("compensation", 1);
+        compensate_geometry(&prepared, triangle_levels, library, params)
+    })?;
+    let build = clock.run("stitch-mesh", || {
+        stitch::stitch_mesh(
+            &compensated.mesh,
+            &compensated.distance,
+            &params.stitch,
+            progress,
+        )
+    })?;
+    let (mut map, stitch_mesh, course_report) = clock.run("knitting-map", || {
+        courses::knitting_map(&build, &params.courses, progress)
+    })?;
+    map.check_invariants(Some(&stitch_mesh))
+        .map_err(PlanError::Invariant)?;
+    let (stitch_levels, tiling, float_breaks, floats) = clock.run("tiling", || {
+        progress.stage("tiling", 1);
+        let levels =
+            compensate::carry_levels(&compensated.mesh, triangle_levels, &map, &stitch_mesh)?;
+        let tiling = tiling::tile(&mut map, &stitch_mesh, &levels, library, &params.tiling)?;
+        let breaks = if params.break_long_floats {
+            floats::break_long_floats(&mut map, params.max_float)
+        } else {
+            0
+        };
+        let floats = floats::analyse(&map, params.max_float);
+        Ok::<_, PlanError>((levels, tiling, breaks, floats))
+    })?;
+    let mut stitches_per_level = vec![0usize; MAX_LEVEL as usize + 1];
+    for &l in &stitch_levels {
+        if let Some(n) = stitches_per_level.get_mut(l as usize) {
+            *n += 1;
+        }
+    }
+    let s = &params.stitch;
+    let nominal = compensated.mesh.area() / (s.stitch_width_mm * s.stitch_height_mm);
+    let report = SurfaceReport {
+        cuts: prepared.cuts.clone(),
+        compensation: compensated.report,
+        stitch_mesh: build.report.clone(),
+        knitting_map: course_report.clone(),
+        stitch_count_ratio: map.stitches.len() as f64 / nominal,
+        tiling,
+        floats,
+        float_breaks,
+        stitches_per_level,
+    };
+    Ok(SurfacePlan {
+        field: prepared,
+        mesh_tilde: compensated.mesh,
+        distance_tilde: compensated.distance,
+        stitch_mesh,
+        map,
+        course_report,
+        stitch_levels,
+        report,
+        timings: clock.timings,
+    })
+}
+
+/// The surface the stitch mesh is built on, with its field.
+struct Compensated {
+    mesh: TriMesh,
+    distance: Vec<f64>,
+    report: CompensationReport,
+}
+
+/// Stitch-size compensation (paper §5.1): when the patterns' stitches differ from the standard
+/// size, build the inverse geometry M̃ and recompute the field on it from the same source. The
+/// source resolved on the cut garment carries over by connectivity: vertices stay vertices and
+/// points on edges keep their edge parameter (the paper's "keeping the barycentric coordinates").
+fn compensate_geometry(
+    prepared: &PreparedField,
+    triangle_levels: &[u8],
+    library: &PatternLibrary,
+    params: &SurfaceParams,
+) -> Result<Compensated, PlanError> {
+    let frames = field::triangle_frames(&prepared.mesh, &prepared.distance);
+    let scales = compensate::scales_from_levels(triangle_levels, library)?;
+    let needed = params.compensate_enabled
+        && scales
+            .iter()
+            .any(|&(c, w)| (c - 1.0).abs() > 1e-9 || (w - 1.0).abs() > 1e-9);
+    if !needed {
+        let unit = vec![(1.0, 1.0); scales.len()];
+        let per_level = compensate::compensation_report(
+            &prepared.mesh,
+            &prepared.mesh,
+            &frames,
+            triangle_levels,
+            &unit,
+        )?;
+        return Ok(Compensated {
+            mesh: prepared.mesh.clone(),
+            distance: prepared.distance.clone(),
+            report: CompensationReport {
+                enabled: false,
+                iterations: 0,
+                last_move_mm: 0.0,
+                per_level,
+            },
+        });
+    }
+    let inverse =
+        compensate::solve_inverse_geometry(&prepared.mesh, &frames, &scales, &params.compensate)?;
+    let adjacency = Adjacency::new(&inverse.mesh).map_err(FieldError::from)?;
+    let mut tilde =
+        field::distance_from(&inverse.mesh, &adjacency, prepared.source.clone(), false)?;
+    if prepared.signed {
+        // The side of the source is a property of the vertex, not of where M̃ moved it.
+        for (d, &before) in tilde.distance.iter_mut().zip(&prepared.distance) {
+            if before < 0.0 {
+                *d = -*d;
+            }
+        }
+    }
+    let per_level = compensate::compensation_report(
+        &prepared.mesh,
+        &inverse.mesh,
+        &frames,
+        triangle_levels,
+        &scales,
+    )?;
+    Ok(Compensated {
+        report: CompensationReport {
+            enabled: true,
+            iterations: inverse.iterations,
+            last_move_mm: inverse.last_move_mm,
+            per_level,
+        },
+        mesh: inverse.mesh,
+        distance: tilde.distance,
+    })
+}
+
 /// Everything the pipeline produced for one design.
 #[derive(Debug, Clone)]
 pub struct Plan {
     pub design_name: String,
-    /// The (cut, compensated) surface the stitch mesh was built on, and its field.
-    pub field_mesh: TriMesh,
-    pub distance: Vec<f64>,
-    pub stitch_mesh: StitchMesh,
-    pub map: KnittingMap,
+    pub surface: SurfacePlan,
     pub report: PlanReport,
     /// Machine programs named by the design's targets (`needles.jsonl`, `program.k`, …).
     pub machine_files: Vec<OutputFile>,
@@ -160,14 +414,8 @@ pub struct PlanReport {
     pub format: &'static str,
     pub design: String,
     pub garment: GarmentReport,
-    pub cuts: Vec<CutReport>,
-    pub compensation: CompensationReport,
-    pub stitch_mesh: StitchReport,
-    pub knitting_map: CourseReport,
-    /// Stitches per (area / (s_w·s_h)) of the garment: 1 for a perfect cover.
-    pub stitch_count_ratio: f64,
-    pub tiling: TilingReport,
-    pub floats: FloatSummary,
+    #[serde(flatten)]
+    pub surface: SurfaceReport,
     /// Seconds per stage. The only part of a plan folder that differs between runs.
     pub timings: BTreeMap<String, f64>,
 }
@@ -180,16 +428,7 @@ pub struct GarmentReport {
     pub stitch_width_mm: f64,
     pub stitch_height_mm: f64,
     /// Triangles per material level (0 firm, 1 medium, 2 soft).
-    pub triangles_per_level: [usize; 3],
-}
-
-/// The float part of the report: the limit used, what was broken and the analysis after it.
-#[derive(Debug, Clone, Serialize)]
-pub struct FloatSummary {
-    /// The smallest limit of the design's target machines.
-    pub max_float: u32,
-    pub broken_stitches: usize,
-    pub analysis: FloatReport,
+    pub triangles_per_level: Vec<usize>,
 }
 
 /// Runs the whole pipeline on a loaded design.
@@ -198,86 +437,51 @@ pub fn plan(
     config: &PlanConfig,
     progress: &dyn Progress,
 ) -> Result<Plan, PlanError> {
-    let mut timings = BTreeMap::new();
-    let mut timed = |name: &str, start: Instant| {
-        let seconds = start.elapsed().as_secs_f64();
-        progress.finish_stage(name, seconds);
-        timings.insert(name.to_string(), seconds);
-    };
     let k = &design.knitting;
-
-    let start = Instant::now();
     let library = config
         .patterns
         .with_overrides(&design.pattern_overrides, "design.toml [patterns]")?;
     let max_float = max_float_of_targets(design, config)?;
     library.validate(max_float)?;
     let triangle_levels = design.material.levels(&design.garment)?;
-    library.require_levels(&triangle_levels)?;
-    timed("material", start);
-
-    let start = Instant::now();
-    progress.stage("field", 1);
-    let prepared: PreparedField =
-        field::prepare_field(&design.garment, &k.source, k.stitch_width_mm)?;
-    timed("field", start);
-
-    // Cutting only duplicates vertices: triangle t of the cut mesh is triangle t of the garment,
-    // so the per-triangle levels carry over as they are.
-    let start = Instant::now();
-    progress.stage("compensation", 1);
-    let scales = compensate::scales_from_levels(&triangle_levels, &library)?;
-    let compensated =
-        compensate_geometry(&prepared, &triangle_levels, &scales, &design.compensation)?;
-    timed("compensation", start);
-    let Compensated {
-        mesh: field_mesh,
-        distance,
-        report: compensation,
-    } = compensated;
-
-    let start = Instant::now();
-    let params = StitchParams {
-        apex_diffusion: k.apex_diffusion,
-        ..StitchParams::new(k.stitch_width_mm, k.stitch_height_mm)
+    let params = SurfaceParams {
+        stitch: StitchParams {
+            apex_diffusion: k.apex_diffusion,
+            ..StitchParams::new(k.stitch_width_mm, k.stitch_height_mm)
+        },
+        compensate: design.compensation,
+        tiling: TilingOptions {
+            seams: design.tiling.seams,
+            collect_seam_edges: false,
+        },
+        break_long_floats: design.tiling.break_long_floats,
+        ..SurfaceParams::new(k.stitch_width_mm, k.stitch_height_mm, max_float)
     };
-    let build = stitch::stitch_mesh(&field_mesh, &distance, &params, progress)?;
-    timed("stitch-mesh", start);
-
-    let start = Instant::now();
-    let (mut map, stitch_mesh, course_report) =
-        courses::knitting_map(&build, &CourseParams::default(), progress)?;
-    map.check_invariants(Some(&stitch_mesh))
-        .map_err(PlanError::Invariant)?;
-    timed("knitting-map", start);
-
-    let start = Instant::now();
-    progress.stage("tiling", 1);
-    let stitch_levels =
-        compensate::carry_levels(&field_mesh, &triangle_levels, &map, &stitch_mesh)?;
-    let options = TilingOptions {
-        seams: design.tiling.seams,
-        collect_seam_edges: false,
-    };
-    let tiling_report = tiling::tile(&mut map, &stitch_mesh, &stitch_levels, &library, &options)?;
-    let broken_stitches = if design.tiling.break_long_floats {
-        floats::break_long_floats(&mut map, max_float)
-    } else {
-        0
-    };
-    let float_analysis = floats::analyse(&map, max_float);
-    timed("tiling", start);
+    let surface = plan_surface(
+        &design.garment,
+        &k.source,
+        &triangle_levels,
+        &library,
+        &params,
+        progress,
+    )?;
+    let mut timings = surface.timings.clone();
 
     let start = Instant::now();
     progress.stage("machine", 1);
     let m = &design.machine;
-    let machine_files =
-        outputs::render_targets(&map, &m.targets, m.placement, &m.vbed, &config.machines)?;
-    timed("machine", start);
+    let machine_files = outputs::render_targets(
+        &surface.map,
+        &m.targets,
+        m.placement,
+        &m.vbed,
+        &config.machines,
+    )?;
+    let seconds = start.elapsed().as_secs_f64();
+    progress.finish_stage("machine", seconds);
+    timings.insert("machine".into(), seconds);
 
-    // The stitch mesh covers M̃ with standard-size stitches.
-    let nominal = field_mesh.area() / (k.stitch_width_mm * k.stitch_height_mm);
-    let mut triangles_per_level = [0usize; 3];
+    let mut triangles_per_level = vec![0usize; MAX_LEVEL as usize + 1];
     for &l in &triangle_levels {
         if let Some(n) = triangles_per_level.get_mut(l as usize) {
             *n += 1;
@@ -294,25 +498,12 @@ pub fn plan(
             stitch_height_mm: k.stitch_height_mm,
             triangles_per_level,
         },
-        cuts: prepared.cuts,
-        compensation,
-        stitch_mesh: build.report.clone(),
-        knitting_map: course_report,
-        stitch_count_ratio: map.stitches.len() as f64 / nominal,
-        tiling: tiling_report,
-        floats: FloatSummary {
-            max_float,
-            broken_stitches,
-            analysis: float_analysis,
-        },
+        surface: surface.report.clone(),
         timings,
     };
     Ok(Plan {
         design_name: design.name.clone(),
-        field_mesh,
-        distance,
-        stitch_mesh,
-        map,
+        surface,
         report,
         machine_files,
     })
@@ -329,87 +520,6 @@ fn max_float_of_targets(design: &Design, config: &PlanConfig) -> Result<u32, Pla
         limit = limit.min(config.machines.profile(name)?.max_float);
     }
     Ok(limit)
-}
-
-/// The surface the stitch mesh is built on, with its field.
-struct Compensated {
-    mesh: TriMesh,
-    distance: Vec<f64>,
-    report: CompensationReport,
-}
-
-/// Stitch-size compensation (paper §5.1): when the patterns' stitches differ from the standard
-/// size, build the inverse geometry M̃ and recompute the field on it from the same source
-/// (vertex and edge-point sources carry over by connectivity, i.e. by barycentric coordinates).
-fn compensate_geometry(
-    prepared: &PreparedField,
-    triangle_levels: &[u8],
-    scales: &[(f64, f64)],
-    options: &CompensateOptions,
-) -> Result<Compensated, PlanError> {
-    let frames = field::triangle_frames(&prepared.mesh, &prepared.distance);
-    let needed = scales
-        .iter()
-        .any(|&(c, w)| (c - 1.0).abs() > 1e-9 || (w - 1.0).abs() > 1e-9);
-    if !needed {
-        let levels = compensate::compensation_report(
-            &prepared.mesh,
-            &prepared.mesh,
-            &frames,
-            triangle_levels,
-            scales,
-        )?;
-        return Ok(Compensated {
-            mesh: prepared.mesh.clone(),
-            distance: prepared.distance.clone(),
-            report: CompensationReport {
-                applied: false,
-                iterations: 0,
-                last_move_mm: 0.0,
-                levels,
-            },
-        });
-    }
-    let inverse = compensate::solve_inverse_geometry(&prepared.mesh, &frames, scales, options)?;
-    let adjacency = Adjacency::new(&inverse.mesh).map_err(FieldError::from)?;
-    let mut field =
-        field::distance_from(&inverse.mesh, &adjacency, prepared.source.clone(), false)?;
-    if prepared.signed {
-        // The side of the source is a property of the vertex, not of where M̃ moved it.
-        for (d, &before) in field.distance.iter_mut().zip(&prepared.distance) {
-            if before < 0.0 {
-                *d = -*d;
-            }
-        }
-    }
-    let levels = compensate::compensation_report(
-        &prepared.mesh,
-        &inverse.mesh,
-        &frames,
-        triangle_levels,
-        scales,
-    )?;
-    Ok(Compensated {
-        report: CompensationReport {
-            applied: true,
-            iterations: inverse.iterations,
-            last_move_mm: inverse.last_move_mm,
-            levels,
-        },
-        mesh: inverse.mesh,
-        distance: field.distance,
-    })
-}
-
-/// The compensation part of `report.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct CompensationReport {
-    /// Whether M̃ differs from M (some pattern's stitch size is not the standard one).
-    pub applied: bool,
-    pub iterations: usize,
-    pub last_move_mm: f64,
-    /// Per material level: wanted and achieved scales, areas, pattern stitch sizes.
-    pub levels: Vec<LevelCompensation>,
 }
 
 /// What a written plan folder holds.
@@ -442,19 +552,22 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
     let mut files: Vec<OutputFile> = vec![
         OutputFile {
             name: "field.ply".into(),
-            bytes: mesh::format_ply_with_distance(&plan.field_mesh, &plan.distance),
+            bytes: mesh::format_ply_with_distance(
+                &plan.surface.mesh_tilde,
+                &plan.surface.distance_tilde,
+            ),
         },
         OutputFile {
             name: "stitch_mesh.obj".into(),
-            bytes: plan.stitch_mesh.to_obj_bytes(),
+            bytes: plan.surface.stitch_mesh.to_obj_bytes(),
         },
         OutputFile {
             name: "knitting_map.json".into(),
-            bytes: plan.map.to_json_bytes().map_err(json_err)?,
+            bytes: plan.surface.map.to_json_bytes().map_err(json_err)?,
         },
         OutputFile {
             name: "knitting_map.png".into(),
-            bytes: render::knitting_map_png(&plan.map, &RenderOptions::default())?,
+            bytes: render::knitting_map_png(&plan.surface.map, &RenderOptions::default())?,
         },
         OutputFile {
             name: "report.json".into(),
@@ -471,10 +584,10 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
     };
     Ok(PlanSummary {
         design_name: plan.design_name.clone(),
-        stitches: plan.map.stitches.len(),
-        courses: plan.map.courses,
-        wales: plan.map.wales,
-        yarn_regions: plan.report.knitting_map.yarn_regions,
+        stitches: plan.surface.map.stitches.len(),
+        courses: plan.surface.map.courses,
+        wales: plan.surface.map.wales,
+        yarn_regions: plan.surface.course_report.yarn_regions,
         dat: find("program.dat"),
         needles: find("needles.jsonl"),
         outputs,

@@ -22,7 +22,6 @@
 //! its location.
 
 pub mod locate;
-pub mod plan;
 
 use faer::prelude::Solve;
 use faer::sparse::{SparseColMat, Triplet};

@@ -109,9 +109,9 @@ pub fn run(args: Args) -> miette::Result<()> {
         let levels = crate::design::material::MaterialSpec::uniform(0)
             .levels(&mesh)
             .map_err(miette::Report::new)?;
-        let params = crate::compensate::plan::SjjParams::new(3.0, 2.0, args.max_float);
+        let params = crate::pipeline::SurfaceParams::new(3.0, 2.0, args.max_float);
         let (plan, wall, cpu) = timed(|| {
-            crate::compensate::plan::plan_sjj(
+            crate::pipeline::plan_surface(
                 &mesh,
                 &FieldSource::Boundary,
                 &levels,

@@ -3,11 +3,11 @@
 
 use std::collections::BTreeMap;
 
-use knitd::compensate::plan::{plan_sjj, SjjParams, SjjPlan};
 use knitd::design::material::MaterialSpec;
 use knitd::field::FieldSource;
 use knitd::mesh::shapes::{Hemisphere, Sheet, TriplePeak};
 use knitd::mesh::TriMesh;
+use knitd::pipeline::{plan_surface, SurfaceParams, SurfacePlan};
 use knitd::progress::NoProgress;
 use knitd::tiling::floats::{analyse, break_long_floats};
 use knitd::tiling::patterns::{PatternOverride, StitchSize};
@@ -24,9 +24,9 @@ fn plan(
     source: &FieldSource,
     levels: &[u8],
     lib: &PatternLibrary,
-    params: &SjjParams,
-) -> SjjPlan {
-    let plan = plan_sjj(mesh, source, levels, lib, params, &NoProgress).expect("plan");
+    params: &SurfaceParams,
+) -> SurfacePlan {
+    let plan = plan_surface(mesh, source, levels, lib, params, &NoProgress).expect("plan");
     plan.map
         .check_invariants(Some(&plan.stitch_mesh))
         .expect("knittable map");
@@ -46,13 +46,13 @@ fn left_edge(mesh: &TriMesh) -> FieldSource {
     FieldSource::Vertices(chain)
 }
 
-fn median_course_width(plan: &SjjPlan) -> f64 {
+fn median_course_width(plan: &SurfacePlan) -> f64 {
     let mut widths: Vec<u32> = plan.map.course_order.iter().map(|c| c.width()).collect();
     widths.sort_unstable();
     widths[widths.len() / 2] as f64
 }
 
-fn assert_mst_markedly_shorter(plan: &SjjPlan, what: &str) {
+fn assert_mst_markedly_shorter(plan: &SurfacePlan, what: &str) {
     let t = &plan.report.tiling;
     eprintln!(
         "{what}: {} stitches, {} apexes, seam MST {} edges / {:.1} mm, BFS {} edges / {:.1} mm",
@@ -85,7 +85,7 @@ fn hemisphere_mst_seams_are_markedly_shorter_than_bfs() {
     .build()
     .expect("hemisphere");
     let levels = MaterialSpec::uniform(0).levels(&mesh).expect("levels");
-    let params = SjjParams::new(3.0, 2.0, 11);
+    let params = SurfaceParams::new(3.0, 2.0, 11);
     let plan = plan(&mesh, &FieldSource::Boundary, &levels, &library(), &params);
     assert_mst_markedly_shorter(&plan, "hemisphere");
 }
@@ -100,7 +100,7 @@ fn triple_peak_mst_seams_are_markedly_shorter_than_bfs() {
     .build()
     .expect("triple peak");
     let levels = MaterialSpec::uniform(1).levels(&mesh).expect("levels");
-    let params = SjjParams::new(3.0, 2.0, 11);
+    let params = SurfaceParams::new(3.0, 2.0, 11);
     let source = FieldSource::Point(nalgebra::Vector3::new(-80.0, -80.0, 0.0));
     let plan = plan(&mesh, &source, &levels, &library(), &params);
     assert_mst_markedly_shorter(&plan, "triple peak");
@@ -148,7 +148,7 @@ fn stitches_twenty_percent_narrower_give_one_over_point_eight_more_along_the_cou
             "test",
         )
         .expect("override");
-    let params = SjjParams::new(1.5, 2.0, 11);
+    let params = SurfaceParams::new(1.5, 2.0, 11);
     let base = plan(&mesh, &source, &levels, &standard, &params);
     let comp = plan(&mesh, &source, &levels, &narrow, &params);
     let (before, after) = (median_course_width(&base), median_course_width(&comp));
@@ -159,7 +159,7 @@ fn stitches_twenty_percent_narrower_give_one_over_point_eight_more_along_the_cou
         "{before} → {after} stitches per course, ratio {ratio}"
     );
     // The wale direction is untouched: the same number of courses.
-    let courses = |p: &SjjPlan| p.map.course_order.len() as f64;
+    let courses = |p: &SurfacePlan| p.map.course_order.len() as f64;
     assert!((courses(&comp) / courses(&base) - 1.0).abs() < 0.06);
     let per_level = &comp.report.compensation.per_level;
     assert!((per_level[0].achieved_course_scale - 1.25).abs() < 0.01);
@@ -188,7 +188,7 @@ box = { min = [120.0, -1.0, -1.0], max = [241.0, 61.0, 1.0] }
     // Small stitches against the regions: the stitch mesh starts at the first wale curve
     // (F = s_w), so each region loses up to one wale at its outer edge.
     let (s_w, s_h) = (1.0, 1.0);
-    let params = SjjParams::new(s_w, s_h, 11);
+    let params = SurfaceParams::new(s_w, s_h, 11);
     let plan = plan(&mesh, &left_edge(&mesh), &levels, &lib, &params);
     for level in [0u8, 2] {
         let area: f64 = (0..mesh.triangle_count())
@@ -231,7 +231,7 @@ fn floats_on_a_real_map_are_reported_and_broken() {
     .build()
     .expect("hemisphere");
     let levels = MaterialSpec::uniform(0).levels(&mesh).expect("levels");
-    let params = SjjParams::new(3.0, 2.0, 11);
+    let params = SurfaceParams::new(3.0, 2.0, 11);
     let plan = plan(&mesh, &FieldSource::Boundary, &levels, &library(), &params);
     let report = &plan.report.floats;
     assert_eq!(report.per_course.len(), plan.map.course_order.len());
