@@ -26,7 +26,9 @@ use crate::knitmap::{
     CourseRun, Direction, KnittingMap, Stitch, StitchKind, StitchMesh, KNITTING_MAP_FORMAT,
 };
 use crate::progress::Progress;
-use crate::stitch::{Face, FaceShape, StitchMeshBuild};
+use crate::stitch::{
+    ApexSpacing, BridgeStats, Face, FaceShape, LambdaEnlargement, StitchMeshBuild, StitchReport,
+};
 
 const NONE: u32 = u32::MAX;
 
@@ -88,6 +90,52 @@ pub struct CourseReport {
     pub boundary_apex_pairs_to_quads: usize,
     /// Gaps between a boundary course and the next closed with support stitches.
     pub support_runs: usize,
+}
+
+/// The figures of both stages as `report.json` lists them (stitch/quad/apex/support counts,
+/// courses × wales, yarn regions, bridge lengths relative to s_w, apex nearest-neighbour
+/// distances, λ enlargements).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MapStatistics {
+    pub stitches: usize,
+    pub quads: usize,
+    pub apexes: usize,
+    pub supports: usize,
+    pub courses: u32,
+    pub wales: u32,
+    pub yarn_regions: u32,
+    pub wale_curves: usize,
+    /// Bridge length / s_w over all bridges of the stitch mesh.
+    pub bridge_length_over_sw: BridgeStats,
+    /// Distance from each apex vertex to its nearest other apex vertex.
+    pub apex_nearest_neighbour: ApexSpacing,
+    pub apex_diffusion: bool,
+    pub lambda_enlargements: Vec<LambdaEnlargement>,
+    pub boundary_apex_pairs_to_quads: usize,
+    pub support_runs: usize,
+    pub unmeshed_curve_pairs: usize,
+}
+
+impl MapStatistics {
+    pub fn new(stitch: &StitchReport, map: &CourseReport) -> Self {
+        MapStatistics {
+            stitches: map.stitches,
+            quads: map.quads,
+            apexes: map.apexes,
+            supports: map.supports,
+            courses: map.courses,
+            wales: map.wales,
+            yarn_regions: map.yarn_regions,
+            wale_curves: stitch.wale_curves,
+            bridge_length_over_sw: stitch.bridges,
+            apex_nearest_neighbour: stitch.apex_spacing,
+            apex_diffusion: stitch.apex_diffusion,
+            lambda_enlargements: stitch.lambda_enlargements.clone(),
+            boundary_apex_pairs_to_quads: map.boundary_apex_pairs_to_quads,
+            support_runs: map.support_runs,
+            unmeshed_curve_pairs: stitch.unmeshed_curve_pairs,
+        }
+    }
 }
 
 /// Per-curve segment tables: which face lies on each segment, above and below the curve.

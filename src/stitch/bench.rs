@@ -38,6 +38,10 @@ pub struct PipelineArgs {
     /// Also time JSON, OBJ and PNG encoding of the outputs.
     #[arg(long)]
     pub encode: bool,
+    /// Write knitting_map.json, stitch_mesh.obj and knitting_map.png into this folder
+    /// (implies --encode).
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
 }
 
 /// Runs the pipeline benchmark and prints its figures.
@@ -89,12 +93,22 @@ pub fn run(args: PipelineArgs) -> miette::Result<()> {
     mark("stitch mesh", &mut times);
     let (map, stitch_mesh, report) = knitting_map(&build, &CourseParams::default(), &NoProgress)?;
     mark("knitting map", &mut times);
-    if args.encode {
+    if args.encode || args.out.is_some() {
         let json = map.to_json_bytes().into_diagnostic()?;
         let obj = stitch_mesh.to_obj_bytes();
         mark("encode json+obj", &mut times);
         let png = knitting_map_png(&map, &RenderOptions::default())?;
         mark("encode png", &mut times);
+        if let Some(dir) = &args.out {
+            std::fs::create_dir_all(dir).into_diagnostic()?;
+            for (name, bytes) in [
+                ("knitting_map.json", &json),
+                ("stitch_mesh.obj", &obj),
+                ("knitting_map.png", &png),
+            ] {
+                crate::atomic::write_atomic(&dir.join(name), bytes).into_diagnostic()?;
+            }
+        }
         println!(
             "outputs: knitting_map.json {:.1} MB, stitch_mesh.obj {:.1} MB, knitting_map.png {:.1} MB",
             json.len() as f64 / 1e6,
