@@ -223,7 +223,38 @@ pub(crate) struct OutFace {
     wale: u32,
     kind: StitchKind,
     /// Corners as vertex keys (see [`VertexKey`]).
-    corners: Vec<VertexKey>,
+    corners: Corners,
+}
+
+/// Up to four corners without a heap allocation per face.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Corners {
+    keys: [VertexKey; 4],
+    len: u8,
+}
+
+impl Corners {
+    pub(crate) fn new(keys: &[VertexKey]) -> Self {
+        let mut c = Corners {
+            keys: [VertexKey::Sample(0); 4],
+            len: keys.len().min(4) as u8,
+        };
+        c.keys[..c.len as usize].copy_from_slice(&keys[..c.len as usize]);
+        c
+    }
+
+    pub(crate) fn as_slice(&self) -> &[VertexKey] {
+        &self.keys[..self.len as usize]
+    }
+
+    /// Inserts `k` before position `at` (a triangle becoming a quad).
+    fn insert(&mut self, at: usize, k: VertexKey) {
+        let n = self.len as usize;
+        debug_assert!(n < 4 && at <= n);
+        self.keys.copy_within(at..n, at + 1);
+        self.keys[at] = k;
+        self.len += 1;
+    }
 }
 
 /// A stitch-mesh vertex: a curve sample (global id) or a vertex created here.
@@ -360,11 +391,11 @@ fn output_faces(
             } else {
                 StitchKind::Apex
             },
-            corners: build
-                .face_corners(f)
-                .into_iter()
-                .map(|(c, j)| VertexKey::Sample(build.vertex(c, j)))
-                .collect(),
+            corners: {
+                let (cs, n) = build.face_corner_array(f);
+                let keys = cs.map(|(c, j)| VertexKey::Sample(build.vertex(c, j)));
+                Corners::new(&keys[..n])
+            },
         })
         .collect();
     let mut converted = 0;
@@ -391,7 +422,7 @@ fn output_faces(
                 let c1 = &mut out[f as usize].corners;
                 match f1.shape {
                     FaceShape::TriangleOnA => c1.insert(2, m),
-                    _ => c1.push(m),
+                    _ => c1.insert(3, m),
                 }
                 out[f as usize + 1].corners.insert(1, m);
                 out[f as usize].kind = StitchKind::Quad;
@@ -564,7 +595,7 @@ fn assemble(
     let mut sample_id = vec![NONE; total_samples];
     let mut used_extra = vec![NONE; extra.len()];
     for f in out {
-        for k in &f.corners {
+        for k in f.corners.as_slice() {
             match *k {
                 VertexKey::Sample(s) => sample_id[s as usize] = 0,
                 VertexKey::Extra(e) => used_extra[e as usize] = 0,
@@ -595,6 +626,7 @@ fn assemble(
             let of = &out[f as usize];
             let verts: Vec<u32> = of
                 .corners
+                .as_slice()
                 .iter()
                 .map(|k| match *k {
                     VertexKey::Sample(s) => sample_id[s as usize],

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
 
-use super::{Courses, OutFace, VertexKey, NONE};
+use super::{Corners, Courses, OutFace, VertexKey, NONE};
 use crate::knitmap::{Direction, StitchKind};
 use crate::stitch::{FaceShape, StitchMeshBuild};
 
@@ -90,12 +90,12 @@ pub(crate) fn add(
                     VertexKey::Extra(extra.len() as u32 - 1)
                 })
             };
-            let corners = vec![
+            let corners = Corners::new(&[
                 key(strip.lower, ta),
                 key(strip.upper, tb),
                 key(strip.upper, tb + 1),
                 key(strip.lower, ta + 1),
-            ];
+            ]);
             let id = out.len() as u32;
             out.push(OutFace {
                 wale: strip.wale,

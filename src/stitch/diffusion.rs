@@ -3,7 +3,7 @@
 
 use nalgebra::Vector3;
 
-use super::grid::{cell_of, FxHashMap};
+use super::grid::{cell_key, cell_of, FxHashMap};
 
 /// Beyond this D the penalty w·e^(−D²) is below 1e−5·s_w and is taken as zero.
 const CUTOFF_D: f64 = 4.0;
@@ -15,7 +15,7 @@ pub struct ApexIndex {
     cell: f64,
     length: f64,
     weight: f64,
-    cells: FxHashMap<[i32; 3], Vec<Vector3<f64>>>,
+    cells: FxHashMap<u64, Vec<Vector3<f64>>>,
     cache_key: Option<[i32; 3]>,
     cache: Vec<Vector3<f64>>,
 }
@@ -34,7 +34,7 @@ impl ApexIndex {
 
     pub fn insert(&mut self, p: Vector3<f64>) {
         self.cells
-            .entry(cell_of(&p, self.cell))
+            .entry(cell_key(cell_of(&p, self.cell)))
             .or_default()
             .push(p);
         self.cache_key = None;
@@ -51,7 +51,9 @@ impl ApexIndex {
             for dx in -1..=1 {
                 for dy in -1..=1 {
                     for dz in -1..=1 {
-                        if let Some(pts) = self.cells.get(&[key[0] + dx, key[1] + dy, key[2] + dz])
+                        if let Some(pts) =
+                            self.cells
+                                .get(&cell_key([key[0] + dx, key[1] + dy, key[2] + dz]))
                         {
                             self.cache.extend_from_slice(pts);
                         }

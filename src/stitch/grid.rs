@@ -59,12 +59,20 @@ pub fn cell_of(p: &Vector3<f64>, cell: f64) -> [i32; 3] {
     ]
 }
 
-/// Points (by caller-chosen `u32` id) bucketed in cubic cells. A query of radius `r <= cell`
-/// only needs the 27 cells around the query point.
+/// A cell packed into one word (21 bits per axis) so hashing is a single multiply. Cells that
+/// collide after wrapping (2 million cells apart) merely share a bucket: callers measure
+/// distances themselves.
+#[inline]
+pub fn cell_key(c: [i32; 3]) -> u64 {
+    const MASK: u64 = (1 << 21) - 1;
+    ((c[0] as u64 & MASK) << 42) | ((c[1] as u64 & MASK) << 21) | (c[2] as u64 & MASK)
+}
+
+/// Points (by caller-chosen `u32` id) bucketed in cubic cells.
 #[derive(Debug, Clone)]
 pub struct PointGrid {
     cell: f64,
-    cells: FxHashMap<[i32; 3], Vec<u32>>,
+    cells: FxHashMap<u64, Vec<u32>>,
 }
 
 impl PointGrid {
@@ -77,24 +85,30 @@ impl PointGrid {
 
     pub fn insert(&mut self, id: u32, p: &Vector3<f64>) {
         self.cells
-            .entry(cell_of(p, self.cell))
+            .entry(cell_key(cell_of(p, self.cell)))
             .or_default()
             .push(id);
     }
 
-    /// Calls `f(id)` for every stored id in the 27 cells around `p` (a superset of the ids
-    /// within `cell` of `p`; the caller measures the distance itself).
-    pub fn for_each_near(&self, p: &Vector3<f64>, mut f: impl FnMut(u32)) {
-        let [cx, cy, cz] = cell_of(p, self.cell);
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    if let Some(ids) = self.cells.get(&[cx + dx, cy + dy, cz + dz]) {
+    /// Calls `f(id)` for every stored id in the cells the ball of radius `r` around `p`
+    /// touches (a superset of the ids within `r`; the caller measures the distance itself).
+    pub fn for_each_within(&self, p: &Vector3<f64>, r: f64, mut f: impl FnMut(u32)) {
+        let lo = cell_of(&p.add_scalar(-r), self.cell);
+        let hi = cell_of(&p.add_scalar(r), self.cell);
+        for x in lo[0]..=hi[0] {
+            for y in lo[1]..=hi[1] {
+                for z in lo[2]..=hi[2] {
+                    if let Some(ids) = self.cells.get(&cell_key([x, y, z])) {
                         ids.iter().for_each(|&id| f(id));
                     }
                 }
             }
         }
+    }
+
+    /// [`PointGrid::for_each_within`] with r = the cell size.
+    pub fn for_each_near(&self, p: &Vector3<f64>, f: impl FnMut(u32)) {
+        self.for_each_within(p, self.cell, f)
     }
 }
 
@@ -112,11 +126,13 @@ mod tests {
             grid.insert(i as u32, p);
         }
         let q = Vector3::new(3.0, 0.5, -0.4);
-        let mut found = Vec::new();
-        grid.for_each_near(&q, |id| found.push(id));
-        for (i, p) in pts.iter().enumerate() {
-            if (p - q).norm() <= 1.0 {
-                assert!(found.contains(&(i as u32)), "point {i} missing");
+        for r in [0.3, 0.5, 1.0, 2.5] {
+            let mut found = Vec::new();
+            grid.for_each_within(&q, r, |id| found.push(id));
+            for (i, p) in pts.iter().enumerate() {
+                if (p - q).norm() <= r {
+                    assert!(found.contains(&(i as u32)), "point {i} missing at r = {r}");
+                }
             }
         }
     }

@@ -229,12 +229,18 @@ impl StitchMeshBuild {
 
     /// The face's corners as (curve, sample) pairs, counter-clockwise seen from the normal side.
     pub fn face_corners(&self, f: &Face) -> Vec<(u32, u32)> {
+        let (corners, n) = self.face_corner_array(f);
+        corners[..n].to_vec()
+    }
+
+    /// [`StitchMeshBuild::face_corners`] without allocating: the corners and their count.
+    pub fn face_corner_array(&self, f: &Face) -> ([(u32, u32); 4], usize) {
         let s = &self.strips[f.strip as usize];
         let (ca, cb) = (s.lower, s.upper);
         match f.shape {
-            FaceShape::Quad => vec![(ca, f.a), (cb, f.b), (cb, f.b + 1), (ca, f.a + 1)],
-            FaceShape::TriangleOnA => vec![(ca, f.a), (cb, f.b), (ca, f.a + 1)],
-            FaceShape::TriangleOnB => vec![(ca, f.a), (cb, f.b), (cb, f.b + 1)],
+            FaceShape::Quad => ([(ca, f.a), (cb, f.b), (cb, f.b + 1), (ca, f.a + 1)], 4),
+            FaceShape::TriangleOnA => ([(ca, f.a), (cb, f.b), (ca, f.a + 1), (0, 0)], 3),
+            FaceShape::TriangleOnB => ([(ca, f.a), (cb, f.b), (cb, f.b + 1), (0, 0)], 3),
         }
     }
 

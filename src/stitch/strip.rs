@@ -220,7 +220,7 @@ fn even_samples(curves: &[WaleCurve], list: &[u32]) -> Vec<(u32, u32)> {
 fn nearest(curves: &[WaleCurve], from: &[(u32, u32)], to: &[(u32, u32)], lambda: f64) -> Vec<u32> {
     let pos = |&(c, j): &(u32, u32)| curves[c as usize].points[j as usize];
     let tan = |&(c, j): &(u32, u32)| curves[c as usize].tangents[j as usize];
-    let mut grid = PointGrid::new(lambda);
+    let mut grid = PointGrid::new(2.0 * lambda);
     for (i, s) in to.iter().enumerate() {
         grid.insert(i as u32, &pos(s));
     }
@@ -228,7 +228,7 @@ fn nearest(curves: &[WaleCurve], from: &[(u32, u32)], to: &[(u32, u32)], lambda:
         .map(|s| {
             let (p, t) = (pos(s), tan(s));
             let mut best = (lambda * lambda, NONE);
-            grid.for_each_near(&p, |id| {
+            grid.for_each_within(&p, lambda, |id| {
                 let o = &to[id as usize];
                 let d2 = (pos(o) - p).norm_squared();
                 if d2 < best.0 && tan(o).dot(&t) > 0.0 {
@@ -583,7 +583,7 @@ pub(crate) fn operator_weight(
 /// Candidate anchor bridges between even samples of A in [src.0, tgt.0] and of B in
 /// [src.1, tgt.1], shorter than λ, with agreeing tangents.
 fn anchors(a: &WaleCurve, b: &WaleCurve, src: (u32, u32), tgt: (u32, u32), lambda: f64) -> Gamma {
-    let mut grid = PointGrid::new(lambda);
+    let mut grid = PointGrid::new(2.0 * lambda);
     for j in (src.1..=tgt.1).step_by(2) {
         grid.insert(j, &b.points[j as usize]);
     }
@@ -593,7 +593,7 @@ fn anchors(a: &WaleCurve, b: &WaleCurve, src: (u32, u32), tgt: (u32, u32), lambd
     for i in (src.0..=tgt.0).step_by(2) {
         let (p, t) = (a.points[i as usize], a.tangents[i as usize]);
         layer.clear();
-        grid.for_each_near(&p, |j| {
+        grid.for_each_within(&p, lambda, |j| {
             let q = b.points[j as usize];
             if (q - p).norm() < lambda && b.tangents[j as usize].dot(&t) > 0.0 {
                 layer.push(j);
