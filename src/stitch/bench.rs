@@ -119,9 +119,9 @@ pub fn run(args: PipelineArgs) -> miette::Result<()> {
 
     let stitches = map.stitches.len() as f64;
     println!(
-        "hemisphere r = {r} mm, {} triangles ({} after cuts), s_w × s_h = {} × {} mm, source {}, diffusion {}",
+        "hemisphere r = {r} mm, {} triangles, {} cut(s), s_w × s_h = {} × {} mm, source {}, diffusion {}",
         mesh.triangle_count(),
-        field.mesh.triangle_count(),
+        field.cuts.len(),
         args.stitch_width_mm,
         args.stitch_height_mm,
         args.source,

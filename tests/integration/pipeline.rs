@@ -54,6 +54,15 @@ fn check_knittable(p: &Plan) {
             _ => assert_eq!(f.len(), 4),
         }
     }
+    // The stitch mesh is an oriented manifold: no directed edge is used twice (an overlap of
+    // strips or a flipped face would repeat one).
+    let mut directed = std::collections::HashSet::new();
+    for (i, f) in p.stitch_mesh.faces.iter().enumerate() {
+        for k in 0..f.len() {
+            let e = (f[k], f[(k + 1) % f.len()]);
+            assert!(directed.insert(e), "face {i} repeats directed edge {e:?}");
+        }
+    }
     let tris = p.stitch_mesh.faces.iter().filter(|f| f.len() == 3).count();
     assert_eq!(tris % 2, 0, "triangles come in pairs");
     // Bridges respect λ, or the strip reports its enlargement.
@@ -230,3 +239,55 @@ knitd_test!(bench_pipeline_runs_and_prints_figures, |_dir| {
     assert!(text.contains("stitches/s"), "{text}");
     assert!(text.contains("stitch mesh"), "{text}");
 });
+
+#[test]
+fn flat_sheet_signed_field_from_a_symmetry_plane() {
+    let p = plan(
+        Shape::Sheet(Sheet {
+            width_mm: 120.0,
+            height_mm: 80.0,
+            edge_mm: 4.0,
+        }),
+        FieldSource::Plane {
+            point: Vector3::new(60.0, 0.0, 0.0),
+            normal: Vector3::new(1.0, 0.0, 0.0),
+        },
+        3.0,
+        2.0,
+        true,
+    );
+    check_knittable(&p);
+    // Negative levels on one side, positive on the other: wales straddle the source line.
+    assert!(p.build.base_level < 0);
+    // Curves at F = −57 … 60 (F = k·s_w counts as level k, so x = 120 is a curve, x = 0 not).
+    assert_eq!(p.map.wales, 39);
+}
+
+#[test]
+fn sleeve_from_a_cuff_point_and_fine_triple_peak() {
+    let sleeve = plan(
+        Shape::Sleeve(Sleeve {
+            length_mm: 120.0,
+            radius_start_mm: 35.0,
+            radius_end_mm: 25.0,
+            edge_mm: 4.0,
+        }),
+        FieldSource::Point(Vector3::new(35.0, 0.0, 0.0)),
+        2.5,
+        2.0,
+        true,
+    );
+    check_knittable(&sleeve);
+    let peaks = plan(
+        Shape::TriplePeak(TriplePeak {
+            size_mm: 160.0,
+            height_mm: 50.0,
+            edge_mm: 3.0,
+        }),
+        FieldSource::Boundary,
+        2.0,
+        1.5,
+        true,
+    );
+    check_knittable(&peaks);
+}
