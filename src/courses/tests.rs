@@ -23,16 +23,16 @@ fn flat_sheet_is_a_plain_rectangle_knitted_in_one_yarn() {
     let mesh = testmesh::sheet(60.0, 40.0, 30, 20);
     let f: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
     let (map, sm, report, _) = plan(&mesh, &f, 3.0, 2.0, true);
-    // 20 curves at x = 3..60 → 19 wales; 20 segments each → 20 courses.
-    assert_eq!(map.wales, 19);
+    // 21 curves at x = 0..60 → 20 wales; 20 segments each → 20 courses.
+    assert_eq!(map.wales, 20);
     assert_eq!(map.courses, 20);
     assert_eq!(report.apexes, 0);
     assert_eq!(report.yarn_regions, 1);
-    assert_eq!(map.stitches.len(), 19 * 20);
+    assert_eq!(map.stitches.len(), 20 * 20);
     assert_eq!(sm.faces.len(), map.stitches.len());
     for (k, run) in map.course_order.iter().enumerate() {
         assert_eq!(run.course, k as u32);
-        assert_eq!((run.first_wale, run.last_wale), (0, 18));
+        assert_eq!((run.first_wale, run.last_wale), (0, 19));
         let want = if k % 2 == 0 {
             Direction::Right
         } else {

@@ -159,6 +159,28 @@ fn validate(mesh: &TriMesh, distance: &[f64], s_w: f64, s_h: f64) -> Result<(), 
     Ok(())
 }
 
+/// Level of each vertex: floor(F / s_w), except that when the lowest value of F is itself a
+/// multiple of s_w (the source, F = 0, or a boundary of a signed field) its vertices are put
+/// one level lower. The isocurve of that level then runs along them, so the source curve is a
+/// wale curve too and the band between the source and the first isocurve gets stitches (the
+/// highest value is already covered: a vertex at F = k·s_w is on level k).
+fn vertex_levels(distance: &[f64], s_w: f64) -> Vec<i64> {
+    let fmin = distance.iter().cloned().fold(f64::INFINITY, f64::min);
+    let kmin = (fmin / s_w).floor();
+    let source_on_level = fmin.is_finite() && kmin * s_w == fmin;
+    distance
+        .iter()
+        .map(|&f| {
+            let k = (f / s_w).floor() as i64;
+            if source_on_level && f == fmin {
+                k - 1
+            } else {
+                k
+            }
+        })
+        .collect()
+}
+
 /// Extracts, orients and samples the wale curves of `distance` (one value per mesh vertex, in
 /// mm, possibly signed) at every multiple of `s_w`, sampled at ≈ `s_h`. Curves come sorted by
 /// level, then by their first triangle.
@@ -169,7 +191,7 @@ pub fn wale_curves(
     s_h: f64,
 ) -> Result<Vec<WaleCurve>, StitchError> {
     validate(mesh, distance, s_w, s_h)?;
-    let level: Vec<i64> = distance.iter().map(|f| (f / s_w).floor() as i64).collect();
+    let level = vertex_levels(distance, s_w);
     let (Some(&kmin), Some(&kmax)) = (level.iter().min(), level.iter().max()) else {
         return Err(StitchError::NoWaleCurves { span_mm: 0.0, s_w });
     };
@@ -238,7 +260,7 @@ pub fn wale_curves(
             let entry = field.crossed_edges(t as usize, k)[0];
             let lp = trace(&field, &nbr, &mut visited, t, entry, k);
             let length = polyline_length(&lp.points);
-            if length >= MIN_LOOP_STITCHES * s_h {
+            if length >= MIN_LOOP_STITCHES * s_h && !encloses_pit(&field, &nbr, t as usize, k) {
                 return Err(StitchError::ClosedWaleCurve {
                     level: k,
                     value_mm: k as f64 * s_w,
@@ -332,6 +354,52 @@ fn trace(
         first_triangle: start,
         points,
     }
+}
+
+/// Whether the closed isocurve of level k through triangle t encloses a pit of |F|: its side
+/// towards F = 0 (below for k > 0, above for k < 0) is cut off from the boundary. A geodesic
+/// distance has no interior minima, but its piecewise-linear interpolation can (a steep vertex
+/// reached through the middle of an opposite edge, e.g. at a sharp peak); the loop around such
+/// a pit is an artefact of sampling, not a closed wale, and carries no stitches: the strips
+/// over it are built from the curves around it. Loops around maxima of |F| still need a cut.
+fn encloses_pit(field: &Field, nbr: &[u32], t: usize, k: i64) -> bool {
+    if k == 0 {
+        return false;
+    }
+    let toward_zero = |v: u32| (field.level[v as usize] < k) == (k > 0);
+    let tris = &field.mesh.triangles;
+    // Vertex adjacency and boundary flags, built only for this (rare) check.
+    let n = field.mesh.positions.len();
+    let mut boundary = vec![false; n];
+    let mut neighbours: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for (ti, tri) in tris.iter().enumerate() {
+        for e in 0..3 {
+            let (u, v) = (tri[e], tri[(e + 1) % 3]);
+            neighbours[u as usize].push(v);
+            if nbr[3 * ti + e] == NONE {
+                boundary[u as usize] = true;
+                boundary[v as usize] = true;
+            }
+        }
+    }
+    let Some(&start) = tris[t].iter().find(|&&v| toward_zero(v)) else {
+        return false;
+    };
+    let mut seen = vec![false; n];
+    let mut stack = vec![start];
+    seen[start as usize] = true;
+    while let Some(v) = stack.pop() {
+        if boundary[v as usize] {
+            return false;
+        }
+        for &u in &neighbours[v as usize] {
+            if !seen[u as usize] && toward_zero(u) {
+                seen[u as usize] = true;
+                stack.push(u);
+            }
+        }
+    }
+    true
 }
 
 fn polyline_length(points: &[Vector3<f64>]) -> f64 {
@@ -481,11 +549,11 @@ mod tests {
         let mesh = testmesh::sheet(60.0, 40.0, 30, 20);
         let f: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
         let curves = wale_curves(&mesh, &f, 3.0, 2.0).unwrap();
-        // Levels 1..=20 (x = 3, 6, …, 60): a vertex with F = k·s_w counts as level k, so the
-        // far edge x = 60 is the isocurve of level 20 and x = 0 (level 0) has no crossing.
-        assert_eq!(curves.len(), 20);
+        // Levels 0..=20 (x = 0, 3, …, 60): the source edge x = 0 and the far edge x = 60 are
+        // wale curves too.
+        assert_eq!(curves.len(), 21);
         for (i, c) in curves.iter().enumerate() {
-            assert_eq!(c.level, i as i64 + 1);
+            assert_eq!(c.level, i as i64);
             assert_eq!(c.segments() % 2, 0);
             assert_eq!(c.segments(), 20);
             assert!((c.length_mm - 40.0).abs() < 1e-9);
@@ -535,6 +603,24 @@ mod tests {
             matches!(err, StitchError::ClosedWaleCurve { .. }),
             "{err:?}"
         );
+    }
+
+    #[test]
+    fn loops_around_pits_of_the_field_are_not_wales() {
+        // F = x with a dip at one interior vertex below the next level: a closed loop around it.
+        let mesh = testmesh::sheet(40.0, 40.0, 10, 10);
+        let mut f: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
+        let centre = 5 * 11 + 5; // (20, 20)
+        assert_eq!(mesh.positions[centre].x, 20.0);
+        f[centre] = 11.0; // neighbours at x = 16..24, levels of s_w = 2: 8..12; 11 → level 5
+        let curves = wale_curves(&mesh, &f, 2.0, 0.5).unwrap();
+        assert!(curves.iter().all(|c| c.points.len() > 2));
+        // A bump above its neighbours is a real closed wale and still an error.
+        f[centre] = 29.0;
+        assert!(matches!(
+            wale_curves(&mesh, &f, 2.0, 0.5),
+            Err(StitchError::ClosedWaleCurve { .. })
+        ));
     }
 
     #[test]

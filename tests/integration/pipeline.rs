@@ -12,6 +12,7 @@ use knitd::stitch::{build_stitch_mesh, wale_curves, StitchMeshBuild, StitchParam
 use nalgebra::Vector3;
 
 struct Plan {
+    name: String,
     mesh: TriMesh,
     build: StitchMeshBuild,
     map: KnittingMap,
@@ -21,14 +22,17 @@ struct Plan {
 
 fn plan(shape: Shape, source: FieldSource, s_w: f64, s_h: f64, diffusion: bool) -> Plan {
     let input = shape.build().expect("shape builds");
+    let shape_name = shape.name();
     let field = prepare_field(&input, &source, s_w).expect("field");
-    let curves = wale_curves(&field.mesh, &field.distance, s_w, s_h).expect("wale curves");
+    let curves = wale_curves(&field.mesh, &field.distance, s_w, s_h)
+        .unwrap_or_else(|e| panic!("wale curves of {shape_name} at {s_w} × {s_h}: {e:?}"));
     let mut params = StitchParams::new(s_w, s_h);
     params.apex_diffusion = diffusion;
     let build = build_stitch_mesh(&curves, &params, &NoProgress).expect("stitch mesh");
     let (map, stitch_mesh, report) =
         knitting_map(&build, &CourseParams::default(), &NoProgress).expect("knitting map");
     Plan {
+        name: format!("{shape_name} at {s_w} × {s_h} mm, diffusion {diffusion}"),
         mesh: field.mesh,
         build,
         map,
@@ -44,7 +48,7 @@ fn check_knittable(p: &Plan) {
     // listed once, directions alternating along regions, end adjacent to next start, apexes
     // paired at course ends.
     map.check_invariants(Some(&p.stitch_mesh))
-        .unwrap_or_else(|e| panic!("invariant: {e}"));
+        .unwrap_or_else(|e| panic!("{}: invariant: {e}", p.name));
     assert_eq!(map.stitches.len(), p.stitch_mesh.faces.len());
     // Every face is a quad or a triangle; triangles are exactly the apexes.
     for (s, f) in map.stitches.iter().zip(&p.stitch_mesh.faces) {
@@ -90,7 +94,10 @@ fn check_knittable(p: &Plan) {
     let got = (map.stitches.len() - p.report.supports) as f64;
     assert!(
         (got - expected).abs() <= 0.1 * expected,
-        "{got} stitches, expected {expected:.0} ± 10 %"
+        "{}: {got} stitches, expected {expected:.0} ± 10 %\n{:?}\n{:?}",
+        p.name,
+        p.report,
+        p.build.report
     );
 }
 
@@ -259,8 +266,8 @@ fn flat_sheet_signed_field_from_a_symmetry_plane() {
     check_knittable(&p);
     // Negative levels on one side, positive on the other: wales straddle the source line.
     assert!(p.build.base_level < 0);
-    // Curves at F = −57 … 60 (F = k·s_w counts as level k, so x = 120 is a curve, x = 0 not).
-    assert_eq!(p.map.wales, 39);
+    // Curves at F = −60 … 60, both boundary edges included.
+    assert_eq!(p.map.wales, 40);
 }
 
 #[test]
@@ -290,4 +297,43 @@ fn sleeve_from_a_cuff_point_and_fine_triple_peak() {
         true,
     );
     check_knittable(&peaks);
+}
+
+/// A sweep of stitch sizes over the curved shapes: every plan must stay knittable.
+#[test]
+fn stitch_size_sweep_stays_knittable() {
+    let shapes = [
+        (
+            Shape::Hemisphere(Hemisphere {
+                radius_mm: 45.0,
+                edge_mm: 3.0,
+            }),
+            FieldSource::Boundary,
+        ),
+        (
+            Shape::TriplePeak(TriplePeak {
+                size_mm: 120.0,
+                height_mm: 40.0,
+                edge_mm: 4.0,
+            }),
+            FieldSource::Point(Vector3::new(60.0, 10.0, 0.0)),
+        ),
+        (
+            Shape::Sleeve(Sleeve {
+                length_mm: 100.0,
+                radius_start_mm: 30.0,
+                radius_end_mm: 15.0,
+                edge_mm: 4.0,
+            }),
+            FieldSource::Boundary,
+        ),
+    ];
+    for (shape, source) in &shapes {
+        for (s_w, s_h) in [(2.0, 2.0), (3.5, 1.5), (1.7, 2.9)] {
+            for diffusion in [false, true] {
+                let p = plan(shape.clone(), source.clone(), s_w, s_h, diffusion);
+                check_knittable(&p);
+            }
+        }
+    }
 }
