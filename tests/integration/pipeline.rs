@@ -162,6 +162,9 @@ fn triple_peak_point_source() {
         true,
     );
     check_knittable(&p);
+    // This design exercises the Appendix A operators (the checks above cover their output).
+    assert!(p.report.supports > 0, "{:?}", p.report);
+    assert!(p.report.boundary_apex_pairs_to_quads > 0, "{:?}", p.report);
 }
 
 #[test]
