@@ -101,3 +101,46 @@ fn apex_diffusion_spreads_apexes_on_the_hemisphere() {
     let (a, b) = (on.report.apex_spacing, off.report.apex_spacing);
     assert!(a.mean_mm > b.mean_mm, "on {a:?} off {b:?}");
 }
+
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+        /// Wavy fields on a bumpy sheet: whatever the stitch size, the map stays knittable and
+        /// every face of the build is in exactly one course.
+        #[test]
+        fn wavy_fields_give_knittable_maps(
+            amp in 0.0f64..6.0,
+            freq in 0.02f64..0.12,
+            bump in 0.0f64..15.0,
+            s_w in 1.5f64..4.0,
+            s_h in 1.0f64..3.0,
+            diffusion in any::<bool>(),
+        ) {
+            let mut mesh = testmesh::sheet(60.0, 50.0, 30, 25);
+            for p in &mut mesh.positions {
+                p.z = bump * (-((p.x - 30.0).powi(2) + (p.y - 25.0).powi(2)) / 200.0).exp();
+            }
+            let f: Vec<f64> = mesh
+                .positions
+                .iter()
+                .map(|p| p.x + amp * (freq * p.y).sin())
+                .collect();
+            let mut params = StitchParams::new(s_w, s_h);
+            params.apex_diffusion = diffusion;
+            let build = stitch_mesh(&mesh, &f, &params, &NoProgress).unwrap();
+            let (map, sm, report) =
+                knitting_map(&build, &CourseParams::default(), &NoProgress).unwrap();
+            prop_assert!(map.check_invariants(Some(&sm)).is_ok(), "{:?}", map.check_invariants(Some(&sm)));
+            prop_assert_eq!(map.stitches.len(), build.faces.len() + report.supports);
+            for (s, i, j) in build.bridges() {
+                let strip = &build.strips[s as usize];
+                let len = (build.position(strip.lower, i) - build.position(strip.upper, j)).norm();
+                prop_assert!(len < strip.lambda_mm);
+            }
+        }
+    }
+}
