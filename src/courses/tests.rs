@@ -144,3 +144,33 @@ mod properties {
         }
     }
 }
+
+#[test]
+fn petgraph_dijkstra_and_layered_relaxation_agree() {
+    let mesh = testmesh::hemisphere(50.0, 40, 96);
+    let f = testmesh::sphere_distance(&mesh, nalgebra::Vector3::new(50.0, 0.0, 0.0), 50.0);
+    let total = |solver| {
+        let mut params = StitchParams::new(3.0, 2.0);
+        params.apex_diffusion = false;
+        params.solver = solver;
+        let build = stitch_mesh(&mesh, &f, &params, &NoProgress).unwrap();
+        let (map, sm, _) = knitting_map(&build, &CourseParams::default(), &NoProgress).unwrap();
+        map.check_invariants(Some(&sm)).unwrap();
+        // Total bridge length per strip is the path cost without diffusion (plus the source).
+        build
+            .bridges()
+            .map(|(s, i, j)| {
+                let st = &build.strips[s as usize];
+                (build.position(st.lower, i) - build.position(st.upper, j)).norm()
+            })
+            .sum::<f64>()
+    };
+    let (layered, petgraph) = (
+        total(crate::stitch::PathSolver::Layered),
+        total(crate::stitch::PathSolver::Petgraph),
+    );
+    assert!(
+        (layered - petgraph).abs() < 1e-6 * layered,
+        "{layered} vs {petgraph}"
+    );
+}

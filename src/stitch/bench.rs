@@ -12,7 +12,7 @@ use crate::field::{prepare_field, FieldSource};
 use crate::mesh::shapes::{Hemisphere, Shape};
 use crate::progress::NoProgress;
 use crate::render::{knitting_map_png, RenderOptions};
-use crate::stitch::{build_stitch_mesh, wale_curves, StitchParams};
+use crate::stitch::{build_stitch_mesh, wale_curves, PathSolver, StitchParams};
 
 /// Options of `knitd bench pipeline`.
 #[derive(Debug, Clone, clap::Args)]
@@ -35,6 +35,9 @@ pub struct PipelineArgs {
     /// Switch apex diffusion off.
     #[arg(long)]
     pub no_diffusion: bool,
+    /// Find shortest paths with petgraph's Dijkstra instead of the layered relaxation.
+    #[arg(long)]
+    pub petgraph: bool,
     /// Also time JSON, OBJ and PNG encoding of the outputs.
     #[arg(long)]
     pub encode: bool,
@@ -89,6 +92,9 @@ pub fn run(args: PipelineArgs) -> miette::Result<()> {
     mark("wale curves", &mut times);
     let mut params = StitchParams::new(args.stitch_width_mm, args.stitch_height_mm);
     params.apex_diffusion = !args.no_diffusion;
+    if args.petgraph {
+        params.solver = PathSolver::Petgraph;
+    }
     let build = build_stitch_mesh(&curves, &params, &NoProgress)?;
     mark("stitch mesh", &mut times);
     let (map, stitch_mesh, report) = knitting_map(&build, &CourseParams::default(), &NoProgress)?;
@@ -119,13 +125,14 @@ pub fn run(args: PipelineArgs) -> miette::Result<()> {
 
     let stitches = map.stitches.len() as f64;
     println!(
-        "hemisphere r = {r} mm, {} triangles, {} cut(s), s_w × s_h = {} × {} mm, source {}, diffusion {}",
+        "hemisphere r = {r} mm, {} triangles, {} cut(s), s_w × s_h = {} × {} mm, source {}, diffusion {}, solver {:?}",
         mesh.triangle_count(),
         field.cuts.len(),
         args.stitch_width_mm,
         args.stitch_height_mm,
         args.source,
-        if params.apex_diffusion { "on" } else { "off" }
+        if params.apex_diffusion { "on" } else { "off" },
+        params.solver
     );
     println!(
         "{} stitches ({} quads, {} apexes, {} supports), {} courses × {} wales, {} yarn regions, {} wale curves",

@@ -84,6 +84,19 @@ pub struct StitchParams {
     /// strip) / `diffusion_length_mm`. Default: one stitch width, so the repulsion is felt
     /// within about two stitches (w·e^(−4) ≈ 1.8·s_w at D = 2).
     pub diffusion_length_mm: f64,
+    /// How the shortest path through Γ is found.
+    pub solver: PathSolver,
+}
+
+/// Shortest-path solver for the graph Γ of one strip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum PathSolver {
+    /// Relax Γ's layers in order (Γ is a layered DAG); the default, faster.
+    #[default]
+    Layered,
+    /// petgraph's Dijkstra on the same graph (same costs; kept for comparison).
+    Petgraph,
 }
 
 impl StitchParams {
@@ -94,6 +107,7 @@ impl StitchParams {
             stitch_height_mm,
             apex_diffusion: true,
             diffusion_length_mm: stitch_width_mm,
+            solver: PathSolver::Layered,
         }
     }
 

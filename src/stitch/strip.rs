@@ -5,8 +5,9 @@
 //! first and last bijective pair are the source and target anchors, and the shortest path
 //! through the graph Γ of anchor bridges is found. Every operator of Γ advances A by exactly
 //! two samples, so Γ is layered by the A index and the shortest path is found by relaxing the
-//! layers in order — Dijkstra's algorithm specialised to this DAG (the result equals petgraph's
-//! Dijkstra on the same graph; a unit test checks it).
+//! layers in order — Dijkstra's algorithm specialised to this DAG. `PathSolver::Petgraph` runs
+//! petgraph's Dijkstra on the same graph instead (same costs; `knitd bench pipeline
+//! --petgraph` measures both).
 
 use std::collections::BTreeMap;
 
@@ -16,8 +17,8 @@ use super::diffusion::ApexIndex;
 use super::grid::PointGrid;
 use super::stats::{ApexSpacing, BridgeStats};
 use super::{
-    Face, FaceShape, LambdaEnlargement, StitchError, StitchMeshBuild, StitchParams, StitchReport,
-    Strip, WaleCurve,
+    Face, FaceShape, LambdaEnlargement, PathSolver, StitchError, StitchMeshBuild, StitchParams,
+    StitchReport, Strip, WaleCurve,
 };
 use crate::progress::Progress;
 
@@ -369,7 +370,7 @@ impl Builder<'_> {
         let mut lambda = self.params.lambda_mm();
         let mut enlargements = 0;
         let (gamma, end, truncated) = loop {
-            let g = shortest_paths(a, b, src, tgt, lambda, |op, i, j| {
+            let g = shortest_paths(a, b, src, tgt, lambda, self.params.solver, |op, i, j| {
                 if OPERATORS[op].apex_pairs == 0 {
                     return 0.0;
                 }
@@ -513,41 +514,100 @@ impl Builder<'_> {
     }
 }
 
-/// Builds Γ for one strip and λ and relaxes it layer by layer from `src`. `penalty(op, i, j)`
-/// is the diffusion term of operator `op` applied at anchor (i, j).
+/// Calls `edge(from, to, weight, op)` for every edge of Γ: operator `op` applied at node
+/// `from` (weight = new bridge length + diffusion term) ends at node `to`.
+fn for_each_edge(
+    g: &Gamma,
+    a: &WaleCurve,
+    b: &WaleCurve,
+    lambda: f64,
+    layer: usize,
+    penalty: &impl Fn(usize, u32, u32) -> f64,
+    mut edge: impl FnMut(usize, usize, f64, u8),
+) {
+    let i = g.i0 + 2 * layer as u32;
+    for n in g.layer_start[layer]..g.layer_start[layer + 1] {
+        let j = g.nodes[n].j;
+        for (op, operator) in OPERATORS.iter().enumerate() {
+            let Some(weight) = operator_weight(a, b, i, j, operator, lambda) else {
+                continue;
+            };
+            let dj: u32 = operator.steps.iter().map(|s| s.1).sum();
+            if let Some(t) = g.find(i + 2, j + dj) {
+                edge(n, t, weight + penalty(op, i, j), op as u8);
+            }
+        }
+    }
+}
+
+/// Builds Γ for one strip and λ and finds the shortest paths from `src` with `solver`.
+/// `penalty(op, i, j)` is the diffusion term of operator `op` applied at anchor (i, j).
 fn shortest_paths(
     a: &WaleCurve,
     b: &WaleCurve,
     src: (u32, u32),
     tgt: (u32, u32),
     lambda: f64,
+    solver: PathSolver,
     penalty: impl Fn(usize, u32, u32) -> f64,
 ) -> Gamma {
     let mut g = anchors(a, b, src, tgt, lambda);
-    if let Some(s) = g.find(src.0, src.1) {
-        g.nodes[s].cost = 0.0;
-    }
+    let Some(s) = g.find(src.0, src.1) else {
+        return g;
+    };
     let layers = g.layer_start.len() - 1;
-    for l in 0..layers.saturating_sub(1) {
-        let i = g.i0 + 2 * l as u32;
-        for n in g.layer_start[l]..g.layer_start[l + 1] {
-            let node = g.nodes[n];
-            if !node.cost.is_finite() {
-                continue;
+    match solver {
+        PathSolver::Layered => {
+            // Every edge goes from layer l to l+1: relaxing layers in order is Dijkstra's
+            // algorithm on this DAG without a heap.
+            g.nodes[s].cost = 0.0;
+            let mut relax: Vec<(usize, usize, f64, u8)> = Vec::new();
+            for l in 0..layers.saturating_sub(1) {
+                relax.clear();
+                for_each_edge(&g, a, b, lambda, l, &penalty, |n, t, w, op| {
+                    relax.push((n, t, w, op))
+                });
+                for &(n, t, w, op) in &relax {
+                    let from = g.nodes[n].cost;
+                    if from.is_finite() && from + w < g.nodes[t].cost {
+                        g.nodes[t].cost = from + w;
+                        g.nodes[t].prev = n as u32;
+                        g.nodes[t].op = op;
+                    }
+                }
             }
-            for (op, operator) in OPERATORS.iter().enumerate() {
-                let Some(weight) = operator_weight(a, b, i, node.j, operator, lambda) else {
+        }
+        PathSolver::Petgraph => {
+            use petgraph::graph::{DiGraph, NodeIndex};
+            use petgraph::visit::EdgeRef;
+            let mut pg: DiGraph<(), (f64, u8)> =
+                DiGraph::with_capacity(g.nodes.len(), 4 * g.nodes.len());
+            for _ in 0..g.nodes.len() {
+                pg.add_node(());
+            }
+            for l in 0..layers.saturating_sub(1) {
+                for_each_edge(&g, a, b, lambda, l, &penalty, |n, t, w, op| {
+                    pg.add_edge(NodeIndex::new(n), NodeIndex::new(t), (w, op));
+                });
+            }
+            let cost = petgraph::algo::dijkstra(&pg, NodeIndex::new(s), None, |e| e.weight().0);
+            for (node, c) in &cost {
+                g.nodes[node.index()].cost = *c;
+            }
+            // Dijkstra gives costs only; the predecessor is the first incoming edge that
+            // realises a node's cost (the same sum, so exact equality holds).
+            for n in 0..g.nodes.len() {
+                if n == s || !g.nodes[n].cost.is_finite() {
                     continue;
-                };
-                let dj: u32 = operator.steps.iter().map(|s| s.1).sum();
-                let Some(t) = g.find(i + 2, node.j + dj) else {
-                    continue;
-                };
-                let cost = node.cost + weight + penalty(op, i, node.j);
-                if cost < g.nodes[t].cost {
-                    g.nodes[t].cost = cost;
-                    g.nodes[t].prev = n as u32;
-                    g.nodes[t].op = op as u8;
+                }
+                let here = g.nodes[n].cost;
+                for e in pg.edges_directed(NodeIndex::new(n), petgraph::Direction::Incoming) {
+                    let p = e.source().index();
+                    if g.nodes[p].cost + e.weight().0 == here {
+                        g.nodes[n].prev = p as u32;
+                        g.nodes[n].op = e.weight().1;
+                        break;
+                    }
                 }
             }
         }
@@ -723,7 +783,7 @@ mod tests {
                 continue;
             }
             let (src, tgt) = (chain[0], chain[chain.len() - 1]);
-            let g = shortest_paths(a, b, src, tgt, lambda, |_, _, _| 0.0);
+            let g = shortest_paths(a, b, src, tgt, lambda, PathSolver::Layered, |_, _, _| 0.0);
             let mine = g.find(tgt.0, tgt.1).map(|n| g.nodes[n].cost);
 
             let mut pg: DiGraph<(u32, u32), f64> = DiGraph::new();
