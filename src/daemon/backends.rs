@@ -1,0 +1,107 @@
+//! The real [`Planner`] and [`Knitter`] behind `knitd serve` and `knitd demo`: the design
+//! pipeline (`crate::pipeline::plan_to_dir`) and the Brother session driver
+//! (`crate::machine::brother::session::run_job`), with the built-in mock machine
+//! (`crate::mock::MockMachine` on a pseudo-terminal) for machines configured as `port = "mock"`.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use futures::future::BoxFuture;
+use tokio::sync::{broadcast, mpsc};
+
+use crate::machine::brother::session::{run_job, KnitJob, KnitOutcome, Timeouts};
+use crate::machine::brother::stream_file::read_needle_stream;
+use crate::machine::control::{KnitEvent, OperatorCommand};
+use crate::mock::{MockConfig, MockMachine};
+use crate::progress::Progress;
+
+use super::knitting::{KnitRequest, KnitResult, Knitter};
+use super::planning::{PlanFailure, PlanOutcome, Planner};
+use super::service::Backends;
+
+/// The `port` value that selects the built-in mock machine.
+pub const MOCK_PORT: &str = "mock";
+
+/// The backends of this build.
+pub fn builtin() -> Backends {
+    Backends {
+        planner: Arc::new(PipelinePlanner),
+        knitter: Arc::new(BrotherKnitter),
+    }
+}
+
+/// Plans with the design pipeline and the bundled pattern library and machine profiles.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct PipelinePlanner;
+
+impl Planner for PipelinePlanner {
+    fn plan(
+        &self,
+        design_dir: &Path,
+        out_dir: &Path,
+        progress: &dyn Progress,
+    ) -> Result<PlanOutcome, PlanFailure> {
+        match crate::pipeline::plan_to_dir(design_dir, out_dir, progress) {
+            Ok(summary) => Ok(PlanOutcome {
+                outputs: summary.outputs,
+                dat: summary.dat,
+            }),
+            Err(e) => Err(PlanFailure::from_diagnostic(&e)),
+        }
+    }
+}
+
+/// Knits needle streams on Brother machines over AYAB, or on the mock machine.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct BrotherKnitter;
+
+impl Knitter for BrotherKnitter {
+    fn knit(
+        &self,
+        request: KnitRequest,
+        commands: mpsc::Receiver<OperatorCommand>,
+        events: broadcast::Sender<KnitEvent>,
+    ) -> BoxFuture<'static, Result<KnitResult, String>> {
+        Box::pin(async move {
+            let needles = request.plan_dir.join("needles.jsonl");
+            if !needles.is_file() {
+                return Err(format!(
+                    "the plan has no needle stream ({} is missing): the design does not target a Brother machine",
+                    needles.display()
+                ));
+            }
+            let stream = read_needle_stream(&needles).map_err(|e| e.to_string())?;
+            // The mock lives exactly as long as the session: dropping it closes the pty.
+            let mock = if request.machine.port == MOCK_PORT {
+                let config = MockConfig {
+                    speed: request.machine.mock_speed,
+                    ..MockConfig::default()
+                };
+                Some(MockMachine::start(config).map_err(|e| e.to_string())?)
+            } else {
+                None
+            };
+            let port = match &mock {
+                Some(m) => m.port().to_string_lossy().into_owned(),
+                None => request.machine.port.clone(),
+            };
+            let job = KnitJob {
+                job_id: request.job_id,
+                stream,
+                cursor_path: request.cursor_path,
+                auto_confirm: request.auto_confirm,
+                timeouts: Timeouts::default(),
+            };
+            let outcome = run_job(&port, job, commands, events).await;
+            drop(mock);
+            match outcome {
+                Ok(KnitOutcome::Finished) => Ok(KnitResult::Finished),
+                Ok(KnitOutcome::Cancelled { pass }) => Ok(KnitResult::Cancelled { pass }),
+                Ok(KnitOutcome::Stopped { pass, reason }) => {
+                    Ok(KnitResult::Stopped { pass, reason })
+                }
+                Err(e) => Err(e.to_string()),
+            }
+        })
+    }
+}
