@@ -23,16 +23,16 @@ fn flat_sheet_is_a_plain_rectangle_knitted_in_one_yarn() {
     let mesh = testmesh::sheet(60.0, 40.0, 30, 20);
     let f: Vec<f64> = mesh.positions.iter().map(|p| p.x).collect();
     let (map, sm, report, _) = plan(&mesh, &f, 3.0, 2.0, true);
-    // 20 curves at x = 3..60 → 19 wales; 20 segments each → 20 courses.
-    assert_eq!(map.wales, 19);
+    // 21 curves at x = 0..60 → 20 wales; 20 segments each → 20 courses.
+    assert_eq!(map.wales, 20);
     assert_eq!(map.courses, 20);
     assert_eq!(report.apexes, 0);
     assert_eq!(report.yarn_regions, 1);
-    assert_eq!(map.stitches.len(), 19 * 20);
+    assert_eq!(map.stitches.len(), 20 * 20);
     assert_eq!(sm.faces.len(), map.stitches.len());
     for (k, run) in map.course_order.iter().enumerate() {
         assert_eq!(run.course, k as u32);
-        assert_eq!((run.first_wale, run.last_wale), (0, 18));
+        assert_eq!((run.first_wale, run.last_wale), (0, 19));
         let want = if k % 2 == 0 {
             Direction::Right
         } else {
@@ -100,4 +100,77 @@ fn apex_diffusion_spreads_apexes_on_the_hemisphere() {
     let (_, _, _, off) = plan(&mesh, &f, 3.0, 2.0, false);
     let (a, b) = (on.report.apex_spacing, off.report.apex_spacing);
     assert!(a.mean_mm > b.mean_mm, "on {a:?} off {b:?}");
+}
+
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+        /// Wavy fields on a bumpy sheet: whatever the stitch size, the map stays knittable and
+        /// every face of the build is in exactly one course.
+        #[test]
+        fn wavy_fields_give_knittable_maps(
+            amp in 0.0f64..6.0,
+            freq in 0.02f64..0.12,
+            bump in 0.0f64..15.0,
+            s_w in 1.5f64..4.0,
+            s_h in 1.0f64..3.0,
+            diffusion in any::<bool>(),
+        ) {
+            let mut mesh = testmesh::sheet(60.0, 50.0, 30, 25);
+            for p in &mut mesh.positions {
+                p.z = bump * (-((p.x - 30.0).powi(2) + (p.y - 25.0).powi(2)) / 200.0).exp();
+            }
+            let f: Vec<f64> = mesh
+                .positions
+                .iter()
+                .map(|p| p.x + amp * (freq * p.y).sin())
+                .collect();
+            let mut params = StitchParams::new(s_w, s_h);
+            params.apex_diffusion = diffusion;
+            let build = stitch_mesh(&mesh, &f, &params, &NoProgress).unwrap();
+            let (map, sm, report) =
+                knitting_map(&build, &CourseParams::default(), &NoProgress).unwrap();
+            prop_assert!(map.check_invariants(Some(&sm)).is_ok(), "{:?}", map.check_invariants(Some(&sm)));
+            prop_assert_eq!(map.stitches.len(), build.faces.len() + report.supports);
+            for (s, i, j) in build.bridges() {
+                let strip = &build.strips[s as usize];
+                let len = (build.position(strip.lower, i) - build.position(strip.upper, j)).norm();
+                prop_assert!(len < strip.lambda_mm);
+            }
+        }
+    }
+}
+
+#[test]
+fn petgraph_dijkstra_and_layered_relaxation_agree() {
+    let mesh = testmesh::hemisphere(50.0, 40, 96);
+    let f = testmesh::sphere_distance(&mesh, nalgebra::Vector3::new(50.0, 0.0, 0.0), 50.0);
+    let total = |solver| {
+        let mut params = StitchParams::new(3.0, 2.0);
+        params.apex_diffusion = false;
+        params.solver = solver;
+        let build = stitch_mesh(&mesh, &f, &params, &NoProgress).unwrap();
+        let (map, sm, _) = knitting_map(&build, &CourseParams::default(), &NoProgress).unwrap();
+        map.check_invariants(Some(&sm)).unwrap();
+        // Total bridge length per strip is the path cost without diffusion (plus the source).
+        build
+            .bridges()
+            .map(|(s, i, j)| {
+                let st = &build.strips[s as usize];
+                (build.position(st.lower, i) - build.position(st.upper, j)).norm()
+            })
+            .sum::<f64>()
+    };
+    let (layered, petgraph) = (
+        total(crate::stitch::PathSolver::Layered),
+        total(crate::stitch::PathSolver::Petgraph),
+    );
+    assert!(
+        (layered - petgraph).abs() < 1e-6 * layered,
+        "{layered} vs {petgraph}"
+    );
 }

@@ -12,7 +12,7 @@ use crate::field::{prepare_field, FieldSource};
 use crate::mesh::shapes::{Hemisphere, Shape};
 use crate::progress::NoProgress;
 use crate::render::{knitting_map_png, RenderOptions};
-use crate::stitch::{build_stitch_mesh, wale_curves, StitchParams};
+use crate::stitch::{build_stitch_mesh, wale_curves, PathSolver, StitchParams};
 
 /// Options of `knitd bench pipeline`.
 #[derive(Debug, Clone, clap::Args)]
@@ -35,9 +35,16 @@ pub struct PipelineArgs {
     /// Switch apex diffusion off.
     #[arg(long)]
     pub no_diffusion: bool,
+    /// Find shortest paths with petgraph's Dijkstra instead of the layered relaxation.
+    #[arg(long)]
+    pub petgraph: bool,
     /// Also time JSON, OBJ and PNG encoding of the outputs.
     #[arg(long)]
     pub encode: bool,
+    /// Write knitting_map.json, stitch_mesh.obj and knitting_map.png into this folder
+    /// (implies --encode).
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
 }
 
 /// Runs the pipeline benchmark and prints its figures.
@@ -85,16 +92,29 @@ pub fn run(args: PipelineArgs) -> miette::Result<()> {
     mark("wale curves", &mut times);
     let mut params = StitchParams::new(args.stitch_width_mm, args.stitch_height_mm);
     params.apex_diffusion = !args.no_diffusion;
+    if args.petgraph {
+        params.solver = PathSolver::Petgraph;
+    }
     let build = build_stitch_mesh(&curves, &params, &NoProgress)?;
     mark("stitch mesh", &mut times);
     let (map, stitch_mesh, report) = knitting_map(&build, &CourseParams::default(), &NoProgress)?;
     mark("knitting map", &mut times);
-    if args.encode {
+    if args.encode || args.out.is_some() {
         let json = map.to_json_bytes().into_diagnostic()?;
         let obj = stitch_mesh.to_obj_bytes();
         mark("encode json+obj", &mut times);
         let png = knitting_map_png(&map, &RenderOptions::default())?;
         mark("encode png", &mut times);
+        if let Some(dir) = &args.out {
+            std::fs::create_dir_all(dir).into_diagnostic()?;
+            for (name, bytes) in [
+                ("knitting_map.json", &json),
+                ("stitch_mesh.obj", &obj),
+                ("knitting_map.png", &png),
+            ] {
+                crate::atomic::write_atomic(&dir.join(name), bytes).into_diagnostic()?;
+            }
+        }
         println!(
             "outputs: knitting_map.json {:.1} MB, stitch_mesh.obj {:.1} MB, knitting_map.png {:.1} MB",
             json.len() as f64 / 1e6,
@@ -105,13 +125,14 @@ pub fn run(args: PipelineArgs) -> miette::Result<()> {
 
     let stitches = map.stitches.len() as f64;
     println!(
-        "hemisphere r = {r} mm, {} triangles ({} after cuts), s_w × s_h = {} × {} mm, source {}, diffusion {}",
+        "hemisphere r = {r} mm, {} triangles, {} cut(s), s_w × s_h = {} × {} mm, source {}, diffusion {}, solver {:?}",
         mesh.triangle_count(),
-        field.mesh.triangle_count(),
+        field.cuts.len(),
         args.stitch_width_mm,
         args.stitch_height_mm,
         args.source,
-        if params.apex_diffusion { "on" } else { "off" }
+        if params.apex_diffusion { "on" } else { "off" },
+        params.solver
     );
     println!(
         "{} stitches ({} quads, {} apexes, {} supports), {} courses × {} wales, {} yarn regions, {} wale curves",
