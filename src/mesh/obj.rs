@@ -228,7 +228,8 @@ mod tests {
     #[test]
     fn every_malformed_input_names_the_line() {
         let head = "v 0 0 0\nv 1 0 0\nv 0 1 0\n";
-        let cases: Vec<(String, fn(&MeshError) -> bool)> = vec![
+        type Expect = fn(&MeshError) -> bool;
+        let cases: Vec<(String, Expect)> = vec![
             (format!("{head}v 1 2\nf 1 2 3\n"), |e| {
                 matches!(e, MeshError::ObjSyntax { line: 4, .. })
             }),

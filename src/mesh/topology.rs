@@ -300,7 +300,7 @@ fn check_faces(mesh: &TriMesh) -> Result<(), MeshError> {
         let cross = (q - p).cross(&(r - p)).norm();
         let scale = (q - p).norm_squared().max((r - p).norm_squared());
         // Relative test: an area below 1e-12 of the longest edge squared is numerically zero.
-        if !(cross > 1e-12 * scale) {
+        if cross.is_nan() || cross <= 1e-12 * scale {
             return Err(MeshError::DegenerateFace { face });
         }
     }

@@ -5,6 +5,7 @@ mod util;
 
 mod daemon;
 mod design;
+mod field;
 mod hil;
 mod machine;
 mod pipeline;
