@@ -292,8 +292,9 @@ fn seed(
 
 #[cfg(test)]
 mod tests {
+    use super::super::FieldError;
     use super::super::{compute_distance, FieldSource};
-    use crate::mesh::shapes::{Hemisphere, Sheet};
+    use crate::mesh::shapes::{Hemisphere, Sheet, Sleeve};
     use crate::mesh::TriMesh;
     use nalgebra::Vector3;
 
@@ -390,5 +391,94 @@ mod tests {
         assert!(field.signed);
         let (_, max) = errors(&mesh, &field.distance, |x| x.x - 41.0);
         assert!(max < 1e-9, "max {max}");
+    }
+
+    #[test]
+    fn exact_on_an_unrolled_cylinder() {
+        let mesh = Sleeve {
+            length_mm: 120.0,
+            radius_start_mm: 50.0,
+            radius_end_mm: 50.0,
+            edge_mm: 4.0,
+        }
+        .build()
+        .expect("valid");
+        // The boundary point at angle π on the z = 0 rim; the seam (angle 0 = 2π) is cut, so
+        // the surface unrolls to a rectangle and distances are straight lines in it.
+        let field = compute_distance(&mesh, &FieldSource::Point(Vector3::new(-50.0, 0.0, 0.0)))
+            .expect("field");
+        let nu = mesh.positions.iter().take_while(|p| p.z == 0.0).count() - 1;
+        // Unroll the ring polygon: column c sits (c − nu/2) chords from the source.
+        let chord = 2.0 * 50.0 * (std::f64::consts::PI / nu as f64).sin();
+        for (v, p) in mesh.positions.iter().enumerate() {
+            let u = ((v % (nu + 1)) as f64 - 0.5 * nu as f64) * chord;
+            let exact = (u * u + p.z * p.z).sqrt();
+            assert!(
+                (field.distance[v] - exact).abs() < 1e-7,
+                "vertex {v}: {} vs {exact}",
+                field.distance[v]
+            );
+        }
+    }
+
+    #[test]
+    fn vertex_chain_on_the_boundary() {
+        let mesh = Sheet {
+            width_mm: 30.0,
+            height_mm: 20.0,
+            edge_mm: 2.0,
+        }
+        .build()
+        .expect("valid");
+        // The bottom edge y = 0: vertices 0..=15.
+        let chain: Vec<u32> = (0..=15).collect();
+        let field = compute_distance(&mesh, &FieldSource::Vertices(chain)).expect("field");
+        let (_, max) = errors(&mesh, &field.distance, |x| x.y);
+        assert!(max < 1e-9, "max {max}");
+        assert!(matches!(
+            compute_distance(&mesh, &FieldSource::Vertices(vec![0, 2])),
+            Err(FieldError::SourceChainBroken { a: 0, b: 2, .. })
+        ));
+        assert!(matches!(
+            compute_distance(&mesh, &FieldSource::Vertices(vec![0, 9999])),
+            Err(FieldError::SourceVertexOutOfRange {
+                index: 9999,
+                position: 1,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn unreachable_parts_and_missing_sources_are_errors() {
+        let sheet = Sheet {
+            width_mm: 10.0,
+            height_mm: 10.0,
+            edge_mm: 5.0,
+        }
+        .build()
+        .expect("valid");
+        let mut two = sheet.clone();
+        let offset = two.vertex_count() as u32;
+        two.positions.extend(
+            sheet
+                .positions
+                .iter()
+                .map(|p| p + Vector3::new(100.0, 0.0, 0.0)),
+        );
+        two.triangles
+            .extend(sheet.triangles.iter().map(|t| t.map(|v| v + offset)));
+        assert!(matches!(
+            compute_distance(&two, &FieldSource::Vertices(vec![0])),
+            Err(FieldError::Unreachable { count: 9, first: 9 })
+        ));
+        let away = FieldSource::Plane {
+            point: Vector3::new(0.0, 0.0, 5.0),
+            normal: Vector3::z(),
+        };
+        assert!(matches!(
+            compute_distance(&sheet, &away),
+            Err(FieldError::SourceNotOnSurface { .. })
+        ));
     }
 }
