@@ -145,6 +145,16 @@ mod tests {
         );
 
         let prepared = prepare_field(&mesh, &source, 3.0).expect("prepared");
+        for cut in &prepared.cuts {
+            eprintln!(
+                "cut from vertex {} (F {:.1} mm, escape {:.1} mm), {} edges, {:.1} mm",
+                cut.extremum,
+                cut.value_mm,
+                cut.escape_mm,
+                cut.path.len() - 1,
+                cut.length_mm
+            );
+        }
         assert!(!prepared.cuts.is_empty());
         assert!(prepared.cuts.len() <= 3, "{} cuts", prepared.cuts.len());
         assert_eq!(closed_wales(&prepared.mesh, &prepared.distance, 3.0), 0);
