@@ -32,42 +32,71 @@ impl Adjacency {
     pub fn new(mesh: &TriMesh) -> Result<Adjacency, MeshError> {
         let n = mesh.vertex_count();
         check_indices(mesh)?;
-        // Half-edges keyed by their undirected edge; sorting groups the (up to two) faces.
-        let mut half: Vec<(u32, u32, u32, u8)> = Vec::with_capacity(mesh.triangles.len() * 3);
+        // Half-edges bucketed by their low vertex (a counting sort), each bucket then sorted by
+        // (high vertex, half-edge id): equal neighbours sit together, which groups the (up to
+        // two) faces of each edge, and edges come out sorted by (low, high).
+        let mut bucket_offsets = vec![0u32; n + 1];
+        for tri in &mesh.triangles {
+            for k in 0..3 {
+                let low = tri[k].min(tri[(k + 1) % 3]);
+                bucket_offsets[low as usize + 1] += 1;
+            }
+        }
+        for v in 0..n {
+            bucket_offsets[v + 1] += bucket_offsets[v];
+        }
+        let mut fill = bucket_offsets.clone();
+        // (high << 32) | half-edge id, where half-edge id = 3·face + side.
+        let mut buckets = vec![0u64; mesh.triangles.len() * 3];
         for (f, tri) in mesh.triangles.iter().enumerate() {
             for k in 0..3 {
                 let (a, b) = (tri[k], tri[(k + 1) % 3]);
-                half.push((a.min(b), a.max(b), f as u32, k as u8));
+                let slot = &mut fill[a.min(b) as usize];
+                buckets[*slot as usize] = (u64::from(a.max(b)) << 32) | (3 * f + k) as u64;
+                *slot += 1;
             }
         }
-        half.sort_unstable();
 
-        let mut edges = Vec::with_capacity(half.len() / 2 + 1);
-        let mut edge_faces = Vec::with_capacity(half.len() / 2 + 1);
+        let mut edges = Vec::with_capacity(buckets.len() / 2 + 1);
+        let mut edge_faces = Vec::with_capacity(buckets.len() / 2 + 1);
         let mut face_edges = vec![[0u32; 3]; mesh.triangles.len()];
-        let mut i = 0;
-        while i < half.len() {
-            let (a, b, _, _) = half[i];
-            let mut j = i;
-            while j < half.len() && half[j].0 == a && half[j].1 == b {
-                j += 1;
+        for low in 0..n {
+            let bucket =
+                &mut buckets[bucket_offsets[low] as usize..bucket_offsets[low + 1] as usize];
+            bucket.sort_unstable();
+            let mut i = 0;
+            while i < bucket.len() {
+                let high = (bucket[i] >> 32) as u32;
+                let mut j = i;
+                while j < bucket.len() && (bucket[j] >> 32) as u32 == high {
+                    j += 1;
+                }
+                let half_edge = |h: u64| ((h & 0xffff_ffff) / 3, (h & 0xffff_ffff) % 3);
+                if j - i > 2 {
+                    return Err(MeshError::NonManifoldEdge {
+                        a: low as u32,
+                        b: high,
+                        faces: j - i,
+                        first_faces: bucket[i..j.min(i + 4)]
+                            .iter()
+                            .map(|&h| half_edge(h).0 as usize)
+                            .collect(),
+                    });
+                }
+                let e = edges.len() as u32;
+                edges.push([low as u32, high]);
+                let second = if j - i == 2 {
+                    half_edge(bucket[i + 1]).0 as u32
+                } else {
+                    NO_FACE
+                };
+                edge_faces.push([half_edge(bucket[i]).0 as u32, second]);
+                for &h in &bucket[i..j] {
+                    let (f, k) = half_edge(h);
+                    face_edges[f as usize][k as usize] = e;
+                }
+                i = j;
             }
-            if j - i > 2 {
-                return Err(MeshError::NonManifoldEdge {
-                    a,
-                    b,
-                    faces: j - i,
-                    first_faces: half[i..j.min(i + 4)].iter().map(|h| h.2 as usize).collect(),
-                });
-            }
-            let e = edges.len() as u32;
-            edges.push([a, b]);
-            let second = if j - i == 2 { half[i + 1].2 } else { NO_FACE };
-            edge_faces.push([half[i].2, second]);
-            for h in &half[i..j] {
-                face_edges[h.2 as usize][h.3 as usize] = e;
-            }
-            i = j;
         }
 
         // Vertex → faces (CSR).
@@ -89,8 +118,9 @@ impl Adjacency {
             }
         }
 
-        // Vertex → (neighbour, edge) (CSR); edges are sorted, so each list comes out sorted
-        // after a per-vertex sort of the high-side entries.
+        // Vertex → (neighbour, edge) (CSR). Edges are sorted by (low, high), so each vertex v
+        // first receives its lower neighbours (from edges (a, v), a < v, in increasing a) and
+        // then its higher ones (from edges (v, b) in increasing b): the lists come out sorted.
         let mut vertex_edge_offsets = vec![0u32; n + 1];
         for &[a, b] in &edges {
             vertex_edge_offsets[a as usize + 1] += 1;
@@ -106,13 +136,6 @@ impl Adjacency {
             fill[a as usize] += 1;
             vertex_edge_list[fill[b as usize] as usize] = (a, e as u32);
             fill[b as usize] += 1;
-        }
-        for v in 0..n {
-            let (s, t) = (
-                vertex_edge_offsets[v] as usize,
-                vertex_edge_offsets[v + 1] as usize,
-            );
-            vertex_edge_list[s..t].sort_unstable();
         }
 
         Ok(Adjacency {
@@ -458,6 +481,26 @@ mod tests {
         assert_eq!(adj.vertex_faces(2), &[0, 1]);
         assert_eq!(adj.boundary_loops(&mesh), vec![vec![0, 1, 2, 3]]);
         assert!(adj.is_boundary_vertex(0));
+    }
+
+    #[test]
+    fn neighbour_lists_are_sorted_and_consistent() {
+        let mesh = Hemisphere::default().build().expect("valid");
+        let adj = Adjacency::new(&mesh).expect("manifold");
+        for v in 0..mesh.vertex_count() as u32 {
+            let list = adj.vertex_edges(v);
+            assert!(list.windows(2).all(|w| w[0].0 < w[1].0), "vertex {v}");
+            for &(w, e) in list {
+                let [lo, hi] = adj.edges[e as usize];
+                assert_eq!((lo, hi), (v.min(w), v.max(w)));
+                assert_eq!(adj.edge_index(w, v), Some(e));
+            }
+        }
+        for (f, edges) in adj.face_edges.iter().enumerate() {
+            for &e in edges {
+                assert!(adj.edge_faces[e as usize].contains(&(f as u32)));
+            }
+        }
     }
 
     #[test]
