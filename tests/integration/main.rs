@@ -9,4 +9,5 @@ mod field;
 mod hil;
 mod machine;
 mod pipeline;
+mod plan;
 mod tiling;
