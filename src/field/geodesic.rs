@@ -218,7 +218,7 @@ fn relax_through_face(
 }
 
 /// Puts the source into the queue: source vertices at zero, and for every face touching a
-/// source edge, edge point or plane crossing, its corners at their exact in-face distance.
+/// source edge, edge point or in-face segment, its corners at their exact in-face distance.
 fn seed(
     mesh: &TriMesh,
     adjacency: &Adjacency,
@@ -265,28 +265,14 @@ fn seed(
             }
         }
     }
-    if source.plane.is_some() {
-        for f in 0..mesh.triangle_count() {
-            let tri = mesh.triangles[f];
-            let p = tri.map(|v| mesh.positions[v as usize]);
-            let side = p.map(|q| source.side(&q));
-            // Points of the face on the plane: zero corners and sign-changing edges.
-            let mut on_plane: Vec<Vector3<f64>> = Vec::with_capacity(3);
-            for k in 0..3 {
-                let (s0, s1) = (side[k], side[(k + 1) % 3]);
-                if s0 == 0.0 {
-                    on_plane.push(p[k]);
-                } else if s1 != 0.0 && (s0 < 0.0) != (s1 < 0.0) {
-                    let t = s0 / (s0 - s1);
-                    on_plane.push(p[k] + (p[(k + 1) % 3] - p[k]) * t);
-                }
-            }
-            match on_plane.len() {
-                0 => {}
-                1 => segment_in_face(f, on_plane[0], on_plane[0], s),
-                _ => segment_in_face(f, on_plane[0], on_plane[1], s),
-            }
-        }
+    for &(f, [b0, b1]) in &source.face_segments {
+        let tri = mesh.triangles[f as usize];
+        let at = |b: [f64; 3]| {
+            tri.iter().zip(b).fold(Vector3::zeros(), |acc, (&v, w)| {
+                acc + mesh.positions[v as usize] * w
+            })
+        };
+        segment_in_face(f as usize, at(b0), at(b1), s);
     }
 }
 
@@ -480,5 +466,31 @@ mod tests {
             compute_distance(&sheet, &away),
             Err(FieldError::SourceNotOnSurface { .. })
         ));
+    }
+
+    #[test]
+    fn plane_crossing_follows_a_deformed_copy() {
+        let mesh = Sheet {
+            width_mm: 100.0,
+            height_mm: 60.0,
+            edge_mm: 3.0,
+        }
+        .build()
+        .expect("valid");
+        let source = FieldSource::Plane {
+            point: Vector3::new(41.0, 0.0, 0.0),
+            normal: Vector3::x(),
+        };
+        let resolved = compute_distance(&mesh, &source).expect("field").source;
+        // Stretch x by 2: the source curve is carried along (x = 82), not re-cut at x = 41.
+        let mut stretched = mesh.clone();
+        for p in &mut stretched.positions {
+            p.x *= 2.0;
+        }
+        let adjacency = crate::mesh::Adjacency::new(&stretched).expect("manifold");
+        let field =
+            super::super::distance_from(&stretched, &adjacency, resolved, false).expect("field");
+        let (_, max) = errors(&stretched, &field.distance, |x| (x.x - 82.0).abs());
+        assert!(max < 1e-9, "max {max}");
     }
 }

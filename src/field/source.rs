@@ -196,10 +196,31 @@ impl FieldSource {
                 let unit = normal.normalize();
                 resolved.plane = Some((*point, unit));
                 let side = |v: u32| (mesh.positions[v as usize] - point).dot(&unit);
-                let crosses = adjacency.edges.iter().any(|&[a, b]| {
-                    let (sa, sb) = (side(a), side(b));
-                    sa == 0.0 || sb == 0.0 || (sa < 0.0) != (sb < 0.0)
-                });
+                // The crossing is stored per face in barycentric coordinates, so it stays the
+                // same curve on any mesh with the same faces (a cut copy, the inverse geometry)
+                // instead of being re-intersected with the plane there.
+                for (f, tri) in mesh.triangles.iter().enumerate() {
+                    let sides = tri.map(side);
+                    let mut ends: Vec<[f64; 3]> = Vec::with_capacity(3);
+                    for k in 0..3 {
+                        let (s0, s1) = (sides[k], sides[(k + 1) % 3]);
+                        let mut bary = [0.0; 3];
+                        if s0 == 0.0 {
+                            resolved.vertices.push(tri[k]);
+                            bary[k] = 1.0;
+                            ends.push(bary);
+                        } else if s1 != 0.0 && (s0 < 0.0) != (s1 < 0.0) {
+                            let t = s0 / (s0 - s1);
+                            bary[k] = 1.0 - t;
+                            bary[(k + 1) % 3] = t;
+                            ends.push(bary);
+                        }
+                    }
+                    if ends.len() >= 2 {
+                        resolved.face_segments.push((f as u32, [ends[0], ends[1]]));
+                    }
+                }
+                let crosses = !resolved.face_segments.is_empty() || !resolved.vertices.is_empty();
                 if !crosses {
                     return Err(FieldError::SourceNotOnSurface {
                         reason: format!(
@@ -257,7 +278,10 @@ pub struct ResolvedSource {
     pub edges: Vec<[u32; 2]>,
     /// Points on edges: `([a, b], t)` is `a + t·(b − a)`.
     pub edge_points: Vec<([u32; 2], f64)>,
-    /// The plane (point, unit normal) of a plane source.
+    /// Source segments inside faces: `(face, [start, end])` in barycentric coordinates of the
+    /// face's corners (plane crossings). Face indices and corner order survive cutting.
+    pub face_segments: Vec<(u32, [[f64; 3]; 2])>,
+    /// The plane (point, unit normal) of a plane source: only the sign of the field uses it.
     pub plane: Option<(Vector3<f64>, Vector3<f64>)>,
     /// For a `point` source, how far the given position is from the boundary point used (mm).
     pub point_offset_mm: f64,
@@ -270,6 +294,7 @@ impl ResolvedSource {
     pub fn remap(&self, origin: &[u32], adjacency: &Adjacency) -> ResolvedSource {
         let mut out = ResolvedSource {
             plane: self.plane,
+            face_segments: self.face_segments.clone(),
             point_offset_mm: self.point_offset_mm,
             ..Default::default()
         };
