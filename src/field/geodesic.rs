@@ -50,16 +50,21 @@ struct State {
 impl State {
     /// Offers a path of length `sigma + rho` to `v`; keeps it if shorter.
     fn offer(&mut self, v: u32, sigma: f64, rho: f64, phi: f64) {
-        let i = v as usize;
-        let d = sigma + rho;
-        // The margin keeps rounding noise from re-queueing a vertex for nothing.
-        if !self.done[i] && d < self.dist[i] - 1e-12 * d.abs().max(1.0) {
+        if self.improves(v, sigma + rho) {
+            let (i, d) = (v as usize, sigma + rho);
             self.dist[i] = d;
             self.sigma[i] = sigma;
             self.rho[i] = rho;
             self.phi[i] = phi;
             self.heap.push(Reverse((Key(d), v)));
         }
+    }
+
+    /// Whether a path of length `d` would improve unsettled vertex `v`. The margin keeps
+    /// rounding noise from re-queueing a vertex for nothing.
+    fn improves(&self, v: u32, d: f64) -> bool {
+        let i = v as usize;
+        !self.done[i] && d < self.dist[i] - 1e-12 * d.abs().max(1.0)
     }
 }
 
@@ -169,6 +174,10 @@ fn relax_through_face(
     if rho <= 0.0 {
         return; // a is itself the source point: the bent path above is the straight one
     }
+    // |S − x| ≥ |ρ − |ax|| (triangle inequality): skip the unfolding when even that loses.
+    if !s.improves(x, s.sigma[ai] + (rho - ax).abs()) {
+        return;
+    }
     // Unfold a's source into this face: its angle δ from spoke a→y, turning away from x.
     let phi_ay = spoke_angle(mesh, fans, f, ka, y);
     let away_is_clockwise = mesh.triangles[f][(ka + 1) % 3] == y;
@@ -203,6 +212,9 @@ fn relax_through_face(
     }
     let to_src = src - x2;
     let rho_x = to_src.norm();
+    if !s.improves(x, s.sigma[ai] + rho_x) {
+        return; // most candidates lose: skip the direction's atan2
+    }
     // Direction from x to the source within x's corner, measured from spoke x→a.
     let to_a = -x2;
     let beta = (to_a.x * to_src.y - to_a.y * to_src.x)
