@@ -37,13 +37,19 @@ impl Ord for Key {
     }
 }
 
-/// Per-vertex propagation state.
+/// Propagation state of one vertex, kept together for cache locality.
+#[derive(Debug, Clone, Copy)]
+struct Vertex {
+    dist: f64,
+    sigma: f64,
+    rho: f64,
+    phi: f64,
+    done: bool,
+}
+
+/// Per-vertex propagation state and the queue.
 struct State {
-    dist: Vec<f64>,
-    sigma: Vec<f64>,
-    rho: Vec<f64>,
-    phi: Vec<f64>,
-    done: Vec<bool>,
+    v: Vec<Vertex>,
     heap: BinaryHeap<Reverse<(Key, u32)>>,
 }
 
@@ -52,10 +58,13 @@ impl State {
     fn offer(&mut self, v: u32, sigma: f64, rho: f64, phi: f64) {
         if self.improves(v, sigma + rho) {
             let (i, d) = (v as usize, sigma + rho);
-            self.dist[i] = d;
-            self.sigma[i] = sigma;
-            self.rho[i] = rho;
-            self.phi[i] = phi;
+            self.v[i] = Vertex {
+                dist: d,
+                sigma,
+                rho,
+                phi,
+                done: false,
+            };
             self.heap.push(Reverse((Key(d), v)));
         }
     }
@@ -64,7 +73,7 @@ impl State {
     /// rounding noise from re-queueing a vertex for nothing.
     fn improves(&self, v: u32, d: f64) -> bool {
         let i = v as usize;
-        !self.done[i] && d < self.dist[i] - 1e-12 * d.abs().max(1.0)
+        !self.v[i].done && d < self.v[i].dist - 1e-12 * d.abs().max(1.0)
     }
 }
 
@@ -114,21 +123,26 @@ pub fn propagate(
 ) -> Vec<f64> {
     let n = mesh.vertex_count();
     let mut s = State {
-        dist: vec![f64::INFINITY; n],
-        sigma: vec![0.0; n],
-        rho: vec![0.0; n],
-        phi: vec![0.0; n],
-        done: vec![false; n],
+        v: vec![
+            Vertex {
+                dist: f64::INFINITY,
+                sigma: 0.0,
+                rho: 0.0,
+                phi: 0.0,
+                done: false,
+            };
+            n
+        ],
         heap: BinaryHeap::new(),
     };
     seed(mesh, adjacency, fans, source, &mut s);
 
     while let Some(Reverse((Key(d), a))) = s.heap.pop() {
         let ai = a as usize;
-        if s.done[ai] || d > s.dist[ai] {
+        if s.v[ai].done || d > s.v[ai].dist {
             continue; // stale heap entry
         }
-        s.done[ai] = true;
+        s.v[ai].done = true;
         for &f in adjacency.vertex_faces(a) {
             let f = f as usize;
             let tri = mesh.triangles[f];
@@ -136,14 +150,14 @@ pub fn propagate(
             for step in 1..3 {
                 let kx = (ka + step) % 3;
                 let (x, y) = (tri[kx], tri[(ka + 3 - step) % 3]);
-                if s.done[x as usize] {
+                if s.v[x as usize].done {
                     continue;
                 }
                 relax_through_face(mesh, fans, &mut s, f, ka, kx, a, x, y);
             }
         }
     }
-    s.dist
+    s.v.iter().map(|v| v.dist).collect()
 }
 
 /// Offers settled vertex `a`'s paths to vertex `x` of face `f`: straight from `a`'s virtual
@@ -168,23 +182,24 @@ fn relax_through_face(
     let phi_x_to_a = spoke_angle(mesh, fans, f, kx, a);
 
     // Bent at a: a is a pseudo-source for x.
-    s.offer(x, s.dist[ai], ax, phi_x_to_a);
+    let from = s.v[ai];
+    s.offer(x, from.dist, ax, phi_x_to_a);
 
-    let rho = s.rho[ai];
+    let rho = from.rho;
     if rho <= 0.0 {
         return; // a is itself the source point: the bent path above is the straight one
     }
     // |S − x| ≥ |ρ − |ax|| (triangle inequality): skip the unfolding when even that loses.
-    if !s.improves(x, s.sigma[ai] + (rho - ax).abs()) {
+    if !s.improves(x, from.sigma + (rho - ax).abs()) {
         return;
     }
     // Unfold a's source into this face: its angle δ from spoke a→y, turning away from x.
     let phi_ay = spoke_angle(mesh, fans, f, ka, y);
     let away_is_clockwise = mesh.triangles[f][(ka + 1) % 3] == y;
     let mut delta = if away_is_clockwise {
-        phi_ay - s.phi[ai]
+        phi_ay - from.phi
     } else {
-        s.phi[ai] - phi_ay
+        from.phi - phi_ay
     };
     if !fans.boundary[ai] {
         delta = delta.rem_euclid(fans.total[ai]);
@@ -212,7 +227,7 @@ fn relax_through_face(
     }
     let to_src = src - x2;
     let rho_x = to_src.norm();
-    if !s.improves(x, s.sigma[ai] + rho_x) {
+    if !s.improves(x, from.sigma + rho_x) {
         return; // most candidates lose: skip the direction's atan2
     }
     // Direction from x to the source within x's corner, measured from spoke x→a.
@@ -226,7 +241,7 @@ fn relax_through_face(
     } else {
         fans.start[f][kx] + fans.angle[f][kx] - beta
     };
-    s.offer(x, s.sigma[ai], rho_x, phi_x);
+    s.offer(x, from.sigma, rho_x, phi_x);
 }
 
 /// Puts the source into the queue: source vertices at zero, and for every face touching a
