@@ -9,17 +9,32 @@
 
 use crate::mesh::{Adjacency, MeshError, TriMesh};
 
-/// Fan angles of every corner of a mesh.
+/// One corner of a face in its vertex's fan.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Corner {
+    /// The fan angle where the corner starts.
+    pub start: f64,
+    /// The corner's interior angle.
+    pub angle: f64,
+}
+
+/// One vertex's fan.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct VertexFan {
+    /// The sum of the vertex's corner angles.
+    pub total: f64,
+    /// Whether the vertex is on the boundary (its fan does not wrap).
+    pub boundary: bool,
+}
+
+/// Fan angles of every corner of a mesh (stored per face and per vertex, each record together
+/// so that the propagation touches one cache line per lookup).
 #[derive(Debug, Clone)]
 pub struct Fans {
-    /// For face f and local corner k, the fan angle where the corner starts.
-    pub start: Vec<[f64; 3]>,
-    /// For face f and local corner k, the corner's interior angle.
-    pub angle: Vec<[f64; 3]>,
-    /// Per vertex, the sum of its corner angles.
-    pub total: Vec<f64>,
-    /// Per vertex, whether it is on the boundary (its fan does not wrap).
-    pub boundary: Vec<bool>,
+    /// For face f, its corners in local order.
+    pub corners: Vec<[Corner; 3]>,
+    /// Per vertex.
+    pub vertices: Vec<VertexFan>,
 }
 
 /// The interior angle at `p` of the triangle `p, q, r`.
@@ -36,11 +51,10 @@ impl Fans {
     /// Lays out every vertex's fan. Fails on a vertex whose faces do not form one fan.
     pub fn new(mesh: &TriMesh, adjacency: &Adjacency) -> Result<Fans, MeshError> {
         let nf = mesh.triangle_count();
-        let mut start = vec![[0.0; 3]; nf];
-        let mut angle = vec![[0.0; 3]; nf];
+        let mut corners_of = vec![[Corner::default(); 3]; nf];
         for (f, tri) in mesh.triangles.iter().enumerate() {
             for k in 0..3 {
-                angle[f][k] = corner_angle(
+                corners_of[f][k].angle = corner_angle(
                     &mesh.positions[tri[k] as usize],
                     &mesh.positions[tri[(k + 1) % 3] as usize],
                     &mesh.positions[tri[(k + 2) % 3] as usize],
@@ -48,8 +62,7 @@ impl Fans {
             }
         }
         let n = mesh.vertex_count();
-        let mut total = vec![0.0; n];
-        let mut boundary = vec![false; n];
+        let mut vertices = vec![VertexFan::default(); n];
         // Corners of the current vertex: (face, local index, spoke from, spoke to).
         let mut corners: Vec<(u32, usize, u32, u32)> = Vec::new();
         for v in 0..n as u32 {
@@ -67,14 +80,15 @@ impl Fans {
             let first = corners
                 .iter()
                 .position(|c| !corners.iter().any(|d| d.3 == c.2));
-            boundary[v as usize] = first.is_some();
+            vertices[v as usize].boundary = first.is_some();
             let mut current = first.unwrap_or(0);
             let mut placed = 0usize;
             let mut accumulated = 0.0;
             loop {
                 let (f, k, _, to) = corners[current];
-                start[f as usize][k] = accumulated;
-                accumulated += angle[f as usize][k];
+                let corner = &mut corners_of[f as usize][k];
+                corner.start = accumulated;
+                accumulated += corner.angle;
                 placed += 1;
                 match corners.iter().position(|c| c.2 == to) {
                     Some(next) if next != first.unwrap_or(0) && placed < corners.len() => {
@@ -86,13 +100,11 @@ impl Fans {
             if placed != corners.len() {
                 return Err(MeshError::NonManifoldVertex { vertex: v, fans: 2 });
             }
-            total[v as usize] = accumulated;
+            vertices[v as usize].total = accumulated;
         }
         Ok(Fans {
-            start,
-            angle,
-            total,
-            boundary,
+            corners: corners_of,
+            vertices,
         })
     }
 }

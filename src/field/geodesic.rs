@@ -85,9 +85,9 @@ fn local(tri: &[u32; 3], v: u32) -> usize {
 /// Fan angle at corner (f, k) of the spoke towards `towards` (one of the corner's two spokes).
 fn spoke_angle(mesh: &TriMesh, fans: &Fans, f: usize, k: usize, towards: u32) -> f64 {
     if mesh.triangles[f][(k + 1) % 3] == towards {
-        fans.start[f][k]
+        fans.corners[f][k].start
     } else {
-        fans.start[f][k] + fans.angle[f][k]
+        fans.corners[f][k].start + fans.corners[f][k].angle
     }
 }
 
@@ -98,7 +98,7 @@ fn direction_angle(mesh: &TriMesh, fans: &Fans, f: usize, k: usize, q: &Vector3<
     let p = mesh.positions[tri[k] as usize];
     let first = mesh.positions[tri[(k + 1) % 3] as usize] - p;
     let beta = first.cross(q).norm().atan2(first.dot(q));
-    fans.start[f][k] + beta.clamp(0.0, fans.angle[f][k])
+    fans.corners[f][k].start + beta.clamp(0.0, fans.corners[f][k].angle)
 }
 
 /// Distance from `p` to segment `a`–`b` and the nearest point.
@@ -201,8 +201,8 @@ fn relax_through_face(
     } else {
         from.phi - phi_ay
     };
-    if !fans.boundary[ai] {
-        delta = delta.rem_euclid(fans.total[ai]);
+    if !fans.vertices[ai].boundary {
+        delta = delta.rem_euclid(fans.vertices[ai].total);
     }
     if !(-1e-9..=PI).contains(&delta) {
         return;
@@ -235,11 +235,11 @@ fn relax_through_face(
     let beta = (to_a.x * to_src.y - to_a.y * to_src.x)
         .abs()
         .atan2(to_a.dot(&to_src))
-        .clamp(0.0, fans.angle[f][kx]);
+        .clamp(0.0, fans.corners[f][kx].angle);
     let phi_x = if mesh.triangles[f][(kx + 1) % 3] == a {
-        fans.start[f][kx] + beta
+        fans.corners[f][kx].start + beta
     } else {
-        fans.start[f][kx] + fans.angle[f][kx] - beta
+        fans.corners[f][kx].start + fans.corners[f][kx].angle - beta
     };
     s.offer(x, from.sigma, rho_x, phi_x);
 }
