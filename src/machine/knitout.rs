@@ -17,8 +17,9 @@
 //! - a carrier enters with `inhook` when its first pass goes leftward (the yarn-inserting hook
 //!   must start leftward) and with `in` (gripper) otherwise; it leaves with `outhook` at the end
 //!   of its yarn region;
-//! - the end: `outhook` of the carriers, then every needle is dropped (take the piece off onto
-//!   waste yarn or bind it off by linking).
+//! - the end: `outhook` of the garment carriers, rows of waste yarn (the profile's waste
+//!   carrier) over every live needle, `outhook` of the waste carrier, then every needle is
+//!   dropped: the waste holds the last course until it is bound off or linked by hand.
 
 use std::fmt::Write as _;
 
@@ -765,11 +766,12 @@ pub fn from_map(
             w.live[wale_needle(wale) as usize] = true;
         }
     }
-    w.comment(" end: carriers out, needles dropped".to_string());
+    w.comment(" end: carriers out, waste rows, needles dropped".to_string());
     w.take_out_all();
     let live: Vec<i32> = (0..w.live.len() as i32)
         .filter(|&n| w.live[n as usize])
         .collect();
+    w.waste_rows(&live);
     for n in live {
         w.lines.push(Line::Needle {
             kind: NeedleOpKind::Drop,
@@ -816,6 +818,7 @@ impl Writer<'_> {
             ("Carriers", carriers.join(" ")),
             (&format!("Yarn-{}", v.firm_carrier), v.firm_yarn.clone()),
             (&format!("Yarn-{}", v.soft_carrier), v.soft_yarn.clone()),
+            (&format!("Yarn-{}", v.waste_carrier), v.waste_yarn.clone()),
             ("Position", "Center".to_string()),
         ] {
             self.lines.push(Line::Header(k.to_string(), val));
@@ -922,6 +925,37 @@ impl Writer<'_> {
             self.yarn(YarnOp::Releasehook(c));
             self.hooked = None;
         }
+    }
+
+    /// Rows of waste yarn over every live needle, so the last course stays secure once the
+    /// needles are dropped: the waste carrier comes in on the hook leftward, is released after
+    /// its first (knitting) row and leaves with `outhook`.
+    fn waste_rows(&mut self, live: &[i32]) {
+        let rows = self.vbed.waste_rows;
+        if rows == 0 || live.is_empty() {
+            return;
+        }
+        let c = self.vbed.waste_carrier;
+        self.yarn(YarnOp::Inhook(c));
+        self.active.push(c);
+        for r in 0..rows {
+            let d = if r % 2 == 0 {
+                Direction::Left
+            } else {
+                Direction::Right
+            };
+            let order: Vec<i32> = match d {
+                Direction::Left => live.iter().rev().copied().collect(),
+                Direction::Right => live.to_vec(),
+            };
+            for n in order {
+                self.op(NeedleOpKind::Knit, d, n, c);
+            }
+            if r == 0 {
+                self.yarn(YarnOp::Releasehook(c));
+            }
+        }
+        self.take_out_all();
     }
 
     fn take_out_all(&mut self) {

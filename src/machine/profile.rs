@@ -68,6 +68,26 @@ pub struct VBedSettings {
     pub firm_yarn: String,
     #[serde(default = "default_soft_yarn")]
     pub soft_yarn: String,
+    /// Carrier of the waste yarn knitted after the garment, before the needles are dropped.
+    #[serde(default = "default_waste_carrier")]
+    pub waste_carrier: u8,
+    /// Rows of waste yarn (0: drop straight after the last course).
+    #[serde(default = "default_waste_rows")]
+    pub waste_rows: u32,
+    #[serde(default = "default_waste_yarn")]
+    pub waste_yarn: String,
+}
+
+fn default_waste_carrier() -> u8 {
+    1
+}
+
+fn default_waste_rows() -> u32 {
+    8
+}
+
+fn default_waste_yarn() -> String {
+    "1-40 red".to_string()
 }
 
 // The seed paper's yarns: 40S cotton (firm, light blue) and 75D rubber (soft, white).
@@ -95,6 +115,9 @@ impl Default for VBedSettings {
             stitch_number: default_stitch_number(),
             firm_yarn: default_firm_yarn(),
             soft_yarn: default_soft_yarn(),
+            waste_carrier: default_waste_carrier(),
+            waste_rows: default_waste_rows(),
+            waste_yarn: default_waste_yarn(),
         }
     }
 }
@@ -246,12 +269,14 @@ impl MachineCatalog {
                 }
                 MachineKind::VBed => {
                     if let Some(v) = &m.vbed {
-                        if v.firm_carrier == v.soft_carrier {
+                        let three = [v.firm_carrier, v.soft_carrier, v.waste_carrier];
+                        if three[0] == three[1] || three[0] == three[2] || three[1] == three[2] {
                             return Err(invalid(
-                                "firm_carrier and soft_carrier are the same".to_string(),
+                                "firm_carrier, soft_carrier and waste_carrier must differ"
+                                    .to_string(),
                             ));
                         }
-                        for c in [v.firm_carrier, v.soft_carrier] {
+                        for c in three {
                             if !v.carriers.contains(&c) {
                                 return Err(invalid(format!("carrier {c} is not in carriers")));
                             }

@@ -4,6 +4,7 @@
 ;;Carriers: 1 2 3 4 5 6 7 8 9 10
 ;;Yarn-3: 1-40 lightblue
 ;;Yarn-4: 1-75 white
+;;Yarn-1: 1-40 red
 ;;Position: Center
 ; knitd: carrier 3 firm yarn, carrier 4 soft yarn; wale w on needle f(w+1)
 ; cast-on on f1..f6: alternate tucks, a knit row
@@ -101,9 +102,108 @@ miss + f8 4
 knit + f9 4
 miss + f10 4
 knit + f11 4
-; end: carriers out, needles dropped
+; end: carriers out, waste rows, needles dropped
 outhook 3
 outhook 4
+inhook 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+releasehook 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+outhook 1
 drop f1
 drop f2
 drop f3
