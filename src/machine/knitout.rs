@@ -894,10 +894,20 @@ impl Writer<'_> {
     fn carrier_pass(&mut self, c: u8, d: Direction, ops: &[(i32, bool)]) {
         let start = ops[0].0;
         if !self.active.contains(&c) {
-            if d == Direction::Left && self.hooked.is_none() {
+            if self.hooked.is_none() {
                 self.yarn(YarnOp::Inhook(c));
                 self.hooked = Some(c);
+                if d == Direction::Right {
+                    // The hook must start leftward: tuck every other own needle leftward
+                    // from the last one; the pass then knits over the tucks.
+                    let own: Vec<i32> = ops.iter().filter(|o| o.1).map(|o| o.0).collect();
+                    for &n in own.iter().rev().step_by(2) {
+                        self.op(NeedleOpKind::Tuck, Direction::Left, n, c);
+                        self.live[n as usize] = true;
+                    }
+                }
             } else {
+                // Another carrier still holds the hook (its passes had no knits yet).
                 self.yarn(YarnOp::In(c));
             }
             self.active.push(c);

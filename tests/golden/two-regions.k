@@ -66,18 +66,24 @@ knit + f6 4
 outhook 3
 outhook 4
 ; course 3 (+ wales 6..=11, yarn region 1)
-in 3
-tuck + f8 3
+inhook 3
+tuck - f12 3
+tuck - f8 3
+knit + f8 3
 miss + f9 3
 tuck + f10 3
 miss + f11 3
-tuck + f12 3
-in 4
-tuck + f7 4
+knit + f12 3
+releasehook 3
+inhook 4
+tuck - f11 4
+tuck - f7 4
+knit + f7 4
 miss + f8 4
 tuck + f9 4
 miss + f10 4
-tuck + f11 4
+knit + f11 4
+releasehook 4
 ; course 4 (- wales 6..=11, yarn region 1)
 knit - f11 3
 miss - f10 3
