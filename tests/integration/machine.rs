@@ -10,7 +10,7 @@ use std::process::Command;
 use knitd::knitmap::{Direction, KnittingMap, Yarn};
 use knitd::machine::knitout::{self, KnitoutProgram};
 use knitd::machine::outputs::{render_targets, write_outputs};
-use knitd::machine::profile::{MachineCatalog, MachineKind};
+use knitd::machine::profile::{MachineCatalog, MachineKind, MachineProfile, VBedSettings};
 use knitd::machine::shima::{self, DatImage};
 use knitd::machine::stream::{NeedleStream, Placement};
 use knitd::machine::synthetic;
@@ -55,10 +55,7 @@ fn check_golden(name: &str, bytes: &[u8]) {
     );
 }
 
-fn vbed() -> (
-    knitd::machine::profile::MachineProfile,
-    knitd::machine::profile::VBedSettings,
-) {
+fn vbed() -> (MachineProfile, VBedSettings) {
     let cat = MachineCatalog::bundled();
     let e = cat.entry("shima-svr093").unwrap();
     (e.profile.clone(), e.vbed.clone().unwrap())
@@ -88,6 +85,104 @@ fn golden_streams_knitout_and_dat() {
     }
 }
 
+/// The rules for a stream of `map` on `profile`: every course once, in order, in its
+/// direction over its wales; the selection is exactly the feeder-B stitches; nothing outside
+/// the working range is selected; holds never overlap work; the carriage alternates; floats
+/// within the profile's limit; cast-on first, bind-off last.
+fn check_stream(ctx: &str, map: &KnittingMap, profile: &MachineProfile, stream: &NeedleStream) {
+    let feeder_b = if profile.feeder_b == "soft" {
+        Yarn::Soft
+    } else {
+        Yarn::Firm
+    };
+    assert_eq!(stream.header.needle_count, profile.needle_count);
+    let wale0 = stream.header.wale0_needle;
+    let by_course = map.stitches_by_course();
+    let mut courses_seen = Vec::new();
+    for (i, pass) in stream.passes.iter().enumerate() {
+        let ctx = format!("{ctx} pass {}", pass.pass);
+        let [lo, hi] = pass.working;
+        for needle in 0..profile.needle_count {
+            if needle < lo || needle > hi {
+                assert!(
+                    !pass.is_selected(needle),
+                    "{ctx}: needle {needle} selected outside work"
+                );
+            }
+        }
+        for &[a, b] in &pass.hold {
+            assert!(b < lo || a > hi, "{ctx}: hold {a}..={b} overlaps work");
+        }
+        if i > 0 {
+            assert_eq!(
+                pass.direction,
+                stream.passes[i - 1].direction.reversed(),
+                "{ctx}: carriage must alternate"
+            );
+        }
+        let Some(course) = pass.course else {
+            assert!(
+                pass.selection.bytes().all(|b| b == b'0'),
+                "{ctx}: only course passes select"
+            );
+            continue;
+        };
+        courses_seen.push(course);
+        let run = map
+            .course_order
+            .iter()
+            .find(|r| r.course == course)
+            .unwrap();
+        assert_eq!(pass.direction, run.direction, "{ctx}");
+        assert_eq!(
+            [lo, hi],
+            [wale0 + run.first_wale as u16, wale0 + run.last_wale as u16],
+            "{ctx}"
+        );
+        for &s in &by_course[course as usize] {
+            let st = &map.stitches[s];
+            let needle = wale0 + st.wale as u16;
+            assert_eq!(
+                pass.is_selected(needle),
+                st.yarn == feeder_b,
+                "{ctx}: wale {}",
+                st.wale
+            );
+        }
+        // Floats, read back from the selection: the absence of one yarn between two of its
+        // stitches stays within the profile's limit.
+        for want in [true, false] {
+            let mut last = None;
+            for needle in lo..=hi {
+                if pass.is_selected(needle) == want {
+                    if let Some(p) = last {
+                        assert!(
+                            u32::from(needle - p - 1) <= profile.max_float,
+                            "{ctx}: float"
+                        );
+                    }
+                    last = Some(needle);
+                }
+            }
+        }
+    }
+    let order: Vec<u32> = map.course_order.iter().map(|r| r.course).collect();
+    assert_eq!(
+        courses_seen, order,
+        "{ctx}: every course once, in knitting order"
+    );
+    let first = &stream.passes[0];
+    let last = stream.passes.last().unwrap();
+    assert!(
+        first.course.is_none() && first.notes.iter().any(|n| n.contains("cast on")),
+        "{ctx}"
+    );
+    assert!(
+        last.course.is_none() && last.notes.iter().any(|n| n.contains("bind off")),
+        "{ctx}"
+    );
+}
+
 #[test]
 fn selection_selects_exactly_the_feeder_b_stitches_on_every_brother() {
     let cat = MachineCatalog::bundled();
@@ -96,99 +191,67 @@ fn selection_selects_exactly_the_feeder_b_stitches_on_every_brother() {
         .iter()
         .filter(|m| m.profile.kind == MachineKind::BrotherSingleBed)
     {
-        let profile = &entry.profile;
-        let feeder_b = if profile.feeder_b == "soft" {
-            Yarn::Soft
-        } else {
-            Yarn::Firm
-        };
         for (name, map) in examples() {
-            let stream = NeedleStream::from_map(&map, profile, Placement::Centered).unwrap();
-            assert_eq!(stream.header.needle_count, profile.needle_count);
-            let wale0 = stream.header.wale0_needle;
-            let by_course = map.stitches_by_course();
-            let mut courses_seen = Vec::new();
-            for (i, pass) in stream.passes.iter().enumerate() {
-                let ctx = format!("{} {name} pass {}", profile.name, pass.pass);
-                let [lo, hi] = pass.working;
-                // No needle outside the working range is selected.
-                for needle in 0..profile.needle_count {
-                    if needle < lo || needle > hi {
-                        assert!(
-                            !pass.is_selected(needle),
-                            "{ctx}: needle {needle} selected outside work"
-                        );
-                    }
-                }
-                for &[a, b] in &pass.hold {
-                    assert!(b < lo || a > hi, "{ctx}: hold {a}..={b} overlaps work");
-                }
-                if i > 0 {
-                    assert_eq!(
-                        pass.direction,
-                        stream.passes[i - 1].direction.reversed(),
-                        "{ctx}: carriage must alternate"
-                    );
-                }
-                let Some(course) = pass.course else {
-                    assert!(
-                        pass.selection.bytes().all(|b| b == b'0'),
-                        "{ctx}: only course passes select"
-                    );
-                    continue;
-                };
-                courses_seen.push(course);
-                let run = map
-                    .course_order
-                    .iter()
-                    .find(|r| r.course == course)
-                    .unwrap();
-                assert_eq!(pass.direction, run.direction, "{ctx}");
-                assert_eq!(
-                    [lo, hi],
-                    [wale0 + run.first_wale as u16, wale0 + run.last_wale as u16],
-                    "{ctx}"
-                );
-                for &s in &by_course[course as usize] {
-                    let st = &map.stitches[s];
-                    let needle = wale0 + st.wale as u16;
-                    assert_eq!(
-                        pass.is_selected(needle),
-                        st.yarn == feeder_b,
-                        "{ctx}: wale {}",
-                        st.wale
-                    );
-                }
-                // Floats, read back from the selection: a run of one yarn's absence between
-                // two of its stitches stays within the profile's limit.
-                for want in [true, false] {
-                    let mut last = None;
-                    for needle in lo..=hi {
-                        if pass.is_selected(needle) == want {
-                            if let Some(p) = last {
-                                assert!(
-                                    u32::from(needle - p - 1) <= profile.max_float,
-                                    "{ctx}: float"
-                                );
-                            }
-                            last = Some(needle);
-                        }
-                    }
-                }
-            }
-            let order: Vec<u32> = map.course_order.iter().map(|r| r.course).collect();
-            assert_eq!(
-                courses_seen, order,
-                "{} {name}: every course once, in knitting order",
-                profile.name
+            let stream = NeedleStream::from_map(&map, &entry.profile, Placement::Centered).unwrap();
+            check_stream(
+                &format!("{} {name}", entry.profile.name),
+                &map,
+                &entry.profile,
+                &stream,
             );
-            let first = &stream.passes[0];
-            let last = stream.passes.last().unwrap();
-            assert!(first.course.is_none() && first.notes.iter().any(|n| n.contains("cast on")));
-            assert!(last.course.is_none() && last.notes.iter().any(|n| n.contains("bind off")));
         }
     }
 }
+
+/// The DAT of `program` reads back pixel for pixel and decodes to the program's passes.
+fn check_dat(ctx: &str, program: &KnitoutProgram, v: &VBedSettings) {
+    let bytes = shima::write_dat(program, v).unwrap();
+    let img = DatImage::from_bytes(&bytes).unwrap();
+    assert_eq!(img.to_bytes(), bytes, "{ctx}: every pixel round-trips");
+    let courses = shima::decode_courses(&img).unwrap();
+    let decoded = shima::program_steps(&courses).unwrap();
+    assert_eq!(decoded, knitout::steps(program).unwrap(), "{ctx}");
+}
+
+knitd_test!(bundled_examples_give_valid_streams_knitout_and_dat, |dir| {
+    // The real knitting maps of the bundled designs, through every back-end.
+    let config = knitd::pipeline::PlanConfig::bundled().unwrap();
+    let kh868 = knitd::machine::profile::builtin("kh868").unwrap();
+    let (svr, v) = vbed();
+    let checker = checker_available();
+    // The outside checker needs seconds per thousand knitout lines: it runs on the smallest
+    // example (and on the synthetic ones above); our own validator checks them all.
+    for (example, outside_check) in [
+        ("default", false),
+        ("triple-peak", false),
+        ("sleeve", false),
+        ("sheet", true),
+    ] {
+        let design =
+            knitd::design::load(&crate::util::repo_root().join("examples").join(example)).unwrap();
+        let plan = knitd::pipeline::plan(&design, &config, &knitd::progress::NoProgress).unwrap();
+        let map = &plan.map;
+        let stream = NeedleStream::from_map(map, &kh868, Placement::Centered).unwrap();
+        check_stream(example, map, &kh868, &stream);
+        assert_eq!(
+            NeedleStream::from_jsonl(&stream.to_jsonl()).unwrap(),
+            stream
+        );
+        let program = knitout::from_map(map, &svr, &v).unwrap();
+        let text = program.to_text();
+        let report =
+            knitout::validate(&KnitoutProgram::parse(&text).unwrap(), svr.max_float).unwrap();
+        assert!(
+            report.warnings.is_empty(),
+            "{example}: {:?}",
+            &report.warnings[..report.warnings.len().min(5)]
+        );
+        check_dat(example, &program, &v);
+        if checker && outside_check {
+            run_checker(dir, example, &text);
+        }
+    }
+});
 
 #[test]
 fn short_rows_hold_needles_and_the_sheet_says_so() {
