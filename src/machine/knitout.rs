@@ -1104,6 +1104,28 @@ mod tests {
     }
 
     #[test]
+    fn a_map_starting_leftward_validates_and_round_trips_through_dat() {
+        let runs = [
+            (Direction::Left, 0, 9, 0),
+            (Direction::Right, 1, 9, 0),
+            (Direction::Left, 0, 9, 0),
+        ];
+        let map = synthetic::from_runs(10, &runs, synthetic::birdseye);
+        let prog = program(&map);
+        validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+        let (_, v) = svr();
+        let img = crate::machine::shima::DatImage::from_bytes(
+            &crate::machine::shima::write_dat(&prog, &v).unwrap(),
+        )
+        .unwrap();
+        let courses = crate::machine::shima::decode_courses(&img).unwrap();
+        assert_eq!(
+            crate::machine::shima::program_steps(&courses).unwrap(),
+            steps(&prog).unwrap()
+        );
+    }
+
+    #[test]
     fn long_float_is_refused() {
         let map = synthetic::rectangle(20, 1, |_, w| {
             if w == 0 || w == 19 {

@@ -1024,6 +1024,20 @@ mod tests {
     }
 
     #[test]
+    fn a_map_starting_leftward_casts_on_from_the_right() {
+        let runs = [(Direction::Left, 0, 9, 0), (Direction::Right, 0, 9, 0)];
+        let map = synthetic::from_runs(10, &runs, synthetic::birdseye);
+        let s = NeedleStream::from_map(&map, &kh868(), Placement::Centered).unwrap();
+        let dirs: Vec<_> = s.passes.iter().map(|p| p.direction).collect();
+        use Direction::{Left, Right};
+        assert_eq!(dirs, [Left, Right, Left, Right, Left]);
+        assert!(s.passes[0]
+            .notes
+            .iter()
+            .any(|n| n.contains("from the right")));
+    }
+
+    #[test]
     fn long_float_is_refused() {
         let map = synthetic::rectangle(30, 2, |_, w| {
             if w == 0 || w == 29 {
