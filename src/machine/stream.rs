@@ -75,8 +75,8 @@ impl Pass {
             .is_some_and(|b| b & (1 << (needle % 8)) != 0)
     }
 
-    /// What this pass is, from its place and notes: course passes carry a course; the passes
-    /// without one are cast-on (before the first course), carriage moves or bind-off (last).
+    /// Whether this is an empty carriage move (a pass without a course whose note starts
+    /// `carriage move`); [`NeedleStream::kind`] classifies every pass.
     pub fn is_carriage_move(&self) -> bool {
         self.course.is_none() && self.notes.iter().any(|n| n.starts_with(MOVE_NOTE))
     }
@@ -87,6 +87,16 @@ impl Pass {
 pub struct NeedleStream {
     pub header: StreamHeader,
     pub passes: Vec<Pass>,
+}
+
+/// What a pass is for (see [`NeedleStream::kind`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PassKind {
+    CastOn,
+    Course(u32),
+    /// An empty pass that only brings the carriage to the other side.
+    CarriageMove,
+    BindOff,
 }
 
 /// Where wale 0 of the knitting map sits on the needle bed.
@@ -328,6 +338,19 @@ impl NeedleStream {
         Ok(NeedleStream { header, passes })
     }
 
+    /// What pass `index` is: a course pass, or — for passes without a course — a carriage
+    /// move (its note), the bind-off (the last pass) or a cast-on pass (before the first course).
+    pub fn kind(&self, index: usize) -> PassKind {
+        match self.passes.get(index) {
+            Some(Pass {
+                course: Some(c), ..
+            }) => PassKind::Course(*c),
+            Some(p) if p.is_carriage_move() => PassKind::CarriageMove,
+            _ if index + 1 >= self.passes.len() => PassKind::BindOff,
+            _ => PassKind::CastOn,
+        }
+    }
+
     /// A readable per-pass sheet for an operator knitting by hand or watching the driver.
     pub fn instruction_sheet(&self) -> String {
         let n = self.header.needle_count;
@@ -350,13 +373,12 @@ impl NeedleStream {
             "Row pattern: A = feeder A, B = feeder B, h = hold (E), . = out of work; \
              left (L side) to right.\n",
         );
-        let last = self.passes.len().saturating_sub(1);
         for (i, pass) in self.passes.iter().enumerate() {
-            let what = match pass.course {
-                Some(c) => format!("course {c}"),
-                None if pass.is_carriage_move() => "carriage move".to_string(),
-                None if i == last => "bind-off".to_string(),
-                None => "cast-on".to_string(),
+            let what = match self.kind(i) {
+                PassKind::Course(c) => format!("course {c}"),
+                PassKind::CarriageMove => "carriage move".to_string(),
+                PassKind::BindOff => "bind-off".to_string(),
+                PassKind::CastOn => "cast-on".to_string(),
             };
             let arrow = match pass.direction {
                 Direction::Right => "→ left to right",
@@ -993,6 +1015,13 @@ mod tests {
                 w[1].pass
             );
         }
+        let kinds: Vec<_> = (0..s.passes.len()).map(|i| s.kind(i)).collect();
+        assert_eq!(
+            kinds[..3],
+            [PassKind::CastOn, PassKind::CastOn, PassKind::Course(0)]
+        );
+        assert_eq!(kinds[5], PassKind::CarriageMove);
+        assert_eq!(kinds.last(), Some(&PassKind::BindOff));
         let moves: Vec<_> = s.passes.iter().filter(|p| p.is_carriage_move()).collect();
         assert_eq!(moves.len(), 1);
         assert!(moves[0].notes.iter().any(|n| n.contains("cut both yarns")));
