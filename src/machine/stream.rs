@@ -208,13 +208,14 @@ pub enum StreamError {
         reason: String,
     },
 
-    #[error("needles.jsonl line {line}: pass {pass}: working range {lo}..={hi} is not on the {needle_count}-needle bed")]
+    #[error("needles.jsonl line {line}: pass {pass}: {what} range {lo}..={hi} is not on the {needle_count}-needle bed")]
     #[diagnostic(help(
-        "working is [first needle, last needle] with first <= last < needle_count"
+        "working and hold ranges are [first needle, last needle] with first <= last < needle_count"
     ))]
-    BadWorkingRange {
+    BadRange {
         line: usize,
         pass: u32,
+        what: &'static str,
         lo: u16,
         hi: u16,
         needle_count: u16,
@@ -302,14 +303,14 @@ impl NeedleStream {
                     found: pass.pass,
                 });
             }
-            let [lo, hi] = pass.working;
-            let ranges_ok = std::iter::once(&pass.working)
-                .chain(pass.hold.iter())
-                .all(|&[a, b]| a <= b && b < header.needle_count);
-            if !ranges_ok || lo > hi {
-                return Err(StreamError::BadWorkingRange {
+            let bad_range = std::iter::once(("working", &pass.working))
+                .chain(pass.hold.iter().map(|r| ("hold", r)))
+                .find(|(_, &[a, b])| a > b || b >= header.needle_count);
+            if let Some((what, &[lo, hi])) = bad_range {
+                return Err(StreamError::BadRange {
                     line,
                     pass: pass.pass,
+                    what,
                     lo,
                     hi,
                     needle_count: header.needle_count,
@@ -1124,6 +1125,21 @@ mod tests {
         assert!(matches!(
             NeedleStream::from_jsonl("").unwrap_err(),
             StreamError::MissingHeader
+        ));
+        let off_bed = text.replacen("\"working\":[96,103]", "\"working\":[96,203]", 1);
+        assert!(matches!(
+            NeedleStream::from_jsonl(&off_bed).unwrap_err(),
+            StreamError::BadRange {
+                line: 2,
+                what: "working",
+                hi: 203,
+                ..
+            }
+        ));
+        let bad_hold = text.replacen("\"hold\":[]", "\"hold\":[[5,2]]", 1);
+        assert!(matches!(
+            NeedleStream::from_jsonl(&bad_hold).unwrap_err(),
+            StreamError::BadRange { what: "hold", .. }
         ));
         assert!(matches!(
             NeedleStream::from_jsonl(
