@@ -1,9 +1,95 @@
-//! `knitd mock`.
+//! `knitd mock`: run the mock machine on a pseudo-terminal until interrupted.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use miette::IntoDiagnostic;
+
+use crate::machine::brother::protocol::MachineSpec;
+use crate::mock::{Fault, FaultPlan, MockConfig, MockMachine};
 
 /// Options of `knitd mock`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Also make a symlink to the pty here (kept pointing at it across unplug faults).
+    #[arg(long)]
+    pub link: Option<PathBuf>,
+    /// Record every knitted pass here (JSONL: pass, direction, selected needles).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Record every frame with its timing here (JSONL), for replay tests.
+    #[arg(long)]
+    pub transcript: Option<PathBuf>,
+    /// Carriage speed, needles per second.
+    #[arg(long, default_value_t = 150.0)]
+    pub speed: f64,
+    /// Machine: a profile name (kh868, kh930, kh270, …) or an AYAB machine code (0, 1, 2).
+    #[arg(long, default_value = "kh868")]
+    pub machine: String,
+    /// Inject a fault (repeatable): drop-frame@L, corrupt-crc@L, delay-req@L:MS, swallow-req@L,
+    /// dup-req@L, out-of-sequence@L, unplug@L:MS, jam@L, slow-host@L (L = line from 0).
+    #[arg(long = "fault")]
+    pub faults: Vec<Fault>,
+}
 
-pub fn run(_args: Args) -> miette::Result<()> {
-    Err(miette::miette!("`knitd mock` is not built yet"))
+pub fn run(args: Args) -> miette::Result<()> {
+    let machine_code = match args.machine.parse::<u8>() {
+        Ok(code) => code,
+        Err(_) => MachineSpec::from_machine_name(&args.machine)
+            .map(|s| s.code)
+            .ok_or_else(|| {
+                miette::miette!(
+                    help = "use kh868, kh910, kh930, kh940, kh950i, kh965i, kh270 or a code 0–2",
+                    "unknown machine `{}`",
+                    args.machine
+                )
+            })?,
+    };
+    let mock = MockMachine::start(MockConfig {
+        machine_code,
+        speed: args.speed,
+        faults: FaultPlan {
+            faults: args.faults.clone(),
+        },
+        record: args.record.clone(),
+        link: args.link.clone(),
+        transcript: args.transcript.clone(),
+    })?;
+    let status = mock.status();
+    // The pty path on stdout (one line) so scripts can read it; the rest goes to stderr.
+    println!("{}", status.pty_path.display());
+    std::io::stdout().flush().into_diagnostic()?;
+    if let Some(link) = &args.link {
+        eprintln!(
+            "mock machine on {} (link {})",
+            status.pty_path.display(),
+            link.display()
+        );
+    } else {
+        eprintln!("mock machine on {}", status.pty_path.display());
+    }
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .into_diagnostic()?;
+    runtime.block_on(async {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .into_diagnostic()?;
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+        Ok::<(), miette::Report>(())
+    })?;
+    let status = mock.stop();
+    eprintln!(
+        "mock stopped: {} passes knitted, {} jobs finished, {} frames dropped for bad CRC",
+        status.passes.len(),
+        status.stats.jobs_finished,
+        status.stats.dropped_bad_crc
+    );
+    if let Some(e) = status.error {
+        return Err(miette::miette!("the mock failed: {e}"));
+    }
+    Ok(())
 }

@@ -280,7 +280,13 @@ async fn run(
         tokio::select! {
             r = pty.read(&mut buf), if may_read => match r {
                 Ok(n) if n > 0 => { got = n; host_absent_until = None; }
-                _ => host_absent_until = Some(tokio::time::Instant::now() + HOST_ABSENT_POLL),
+                _ => {
+                    host_absent_until = Some(tokio::time::Instant::now() + HOST_ABSENT_POLL);
+                    if let Err(e) = pty.reregister() {
+                        lock(&status).error = Some(format!("pty: {e}"));
+                        break 'main;
+                    }
+                }
             },
             _ = async { match host_absent_until { Some(t) => tokio::time::sleep_until(t).await, None => std::future::pending().await } }, if !may_read => {}
             _ = async { match wake { Some(t) => tokio::time::sleep_until(t).await, None => std::future::pending().await } } => {}
@@ -387,4 +393,45 @@ pub fn read_pass_records(path: &Path) -> std::io::Result<Vec<PassRecord>> {
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::machine::brother::message::{DeviceMessage, HostMessage};
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use tokio_serial::SerialPortBuilderExt;
+
+    #[tokio::test]
+    async fn tokio_serial_opens_the_slave_and_init_reports_the_carriage() {
+        let m = MockMachine::start(MockConfig {
+            speed: 10_000.0,
+            ..MockConfig::default()
+        })
+        .unwrap();
+        let path = m.status().pty_path;
+        // No host yet: the mock polls; then one opens the port.
+        tokio::time::sleep(Duration::from_millis(30)).await;
+        let mut port = tokio_serial::new(path.to_string_lossy(), 115_200)
+            .open_native_async()
+            .unwrap();
+        let mut frames = HostMessage::Quit.frame();
+        frames.extend(HostMessage::ReqInit { machine: 1 }.frame());
+        AsyncWriteExt::write_all(&mut port, &frames).await.unwrap();
+        let mut slip = SlipDecoder::new(512);
+        let mut got = Vec::new();
+        let mut buf = [0u8; 256];
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
+        while got.len() < 2 {
+            let n = tokio::time::timeout_at(deadline, port.read(&mut buf))
+                .await
+                .unwrap_or_else(|_| panic!("the mock answers: got {got:?}, {:?}", m.status().stats))
+                .unwrap();
+            for p in slip.push_collect(&buf[..n]) {
+                got.push(DeviceMessage::decode(&p).unwrap());
+            }
+        }
+        assert_eq!(got[0], DeviceMessage::CnfInit { err: 0 });
+        assert!(matches!(got[1], DeviceMessage::IndState(s) if s.err == 0));
+    }
 }

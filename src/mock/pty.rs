@@ -14,7 +14,8 @@ use super::MockError;
 
 /// The master side of a pty.
 pub struct Pty {
-    master: AsyncFd<OwnedFd>,
+    /// `None` only transiently while re-registering.
+    master: Option<AsyncFd<OwnedFd>>,
     pub slave_path: PathBuf,
 }
 
@@ -37,22 +38,39 @@ impl Pty {
         let flags = fcntl(&pair.master, FcntlArg::F_GETFL).map_err(|e| pty_err("fcntl", e))?;
         let flags = OFlag::from_bits_truncate(flags) | OFlag::O_NONBLOCK;
         fcntl(&pair.master, FcntlArg::F_SETFL(flags)).map_err(|e| pty_err("fcntl", e))?;
-        // `AsyncFd::new` is deprecated because a borrowed fd could be closed behind tokio's
-        // back; here the OwnedFd moves into the AsyncFd, so nothing else can close it, and the
-        // unsafe `register` is not available under `forbid(unsafe_code)`.
-        #[allow(deprecated)]
-        let master = AsyncFd::new(pair.master).map_err(|e| pty_err("register with tokio", e))?;
-        Ok(Pty { master, slave_path })
+        let master = register(pair.master).map_err(|e| pty_err("register with tokio", e))?;
+        Ok(Pty {
+            master: Some(master),
+            slave_path,
+        })
     }
 
-    /// Reads what the host wrote. An error (EIO) means no host has the slave open.
+    fn fd(&self) -> io::Result<&AsyncFd<OwnedFd>> {
+        self.master
+            .as_ref()
+            .ok_or_else(|| io::Error::other("pty master not registered"))
+    }
+
+    /// Forgets tokio's readiness state. Once the host closes the slave, tokio keeps the fd
+    /// "read closed" for good (readable at once, forever); a fresh registration lets the mock
+    /// wait properly for the next host.
+    pub fn reregister(&mut self) -> io::Result<()> {
+        if let Some(fd) = self.master.take() {
+            self.master = Some(register(fd.into_inner())?);
+        }
+        Ok(())
+    }
+
+    /// Reads what the host wrote. An error (EIO, or a hang-up) means no host has the slave
+    /// open: call [`Pty::reregister`] before reading again.
     pub async fn read(&self, buf: &mut [u8]) -> io::Result<usize> {
-        loop {
-            let mut guard = self.master.readable().await?;
-            match guard.try_io(|fd| nix::unistd::read(fd.get_ref(), buf).map_err(io::Error::from)) {
-                Ok(result) => return result,
-                Err(_would_block) => continue,
-            }
+        let fd = self.fd()?;
+        let mut guard = fd.readable().await?;
+        match guard.try_io(|fd| nix::unistd::read(fd.get_ref(), buf).map_err(io::Error::from)) {
+            Ok(result) => result,
+            // Readiness without data: after a hang-up tokio keeps reporting the fd ready, so
+            // waiting again would spin. Report it; the caller re-registers and polls.
+            Err(_would_block) => Err(io::Error::other("readiness without data (hang-up)")),
         }
     }
 
@@ -60,7 +78,8 @@ impl Pty {
     pub fn write(&self, bytes: &[u8]) {
         let mut rest = bytes;
         while !rest.is_empty() {
-            match nix::unistd::write(self.master.get_ref(), rest) {
+            let Ok(fd) = self.fd() else { return };
+            match nix::unistd::write(fd.get_ref(), rest) {
                 Ok(0) | Err(_) => return,
                 Ok(n) => rest = &rest[n..],
             }
@@ -78,4 +97,12 @@ pub fn relink(link: &Path, target: &Path) -> Result<(), MockError> {
     };
     std::os::unix::fs::symlink(target, &tmp).map_err(err)?;
     std::fs::rename(&tmp, link).map_err(err)
+}
+
+fn register(fd: OwnedFd) -> io::Result<AsyncFd<OwnedFd>> {
+    // `AsyncFd::new` is deprecated because a borrowed fd could be closed behind tokio's back;
+    // here the OwnedFd moves into the AsyncFd, so nothing else can close it, and the unsafe
+    // `register` is not available under `forbid(unsafe_code)`.
+    #[allow(deprecated)]
+    AsyncFd::new(fd)
 }

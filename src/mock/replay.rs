@@ -87,7 +87,7 @@ impl Replay {
 }
 
 async fn run(
-    pty: Pty,
+    mut pty: Pty,
     script: Vec<(From, Vec<u8>)>,
     idle: Duration,
 ) -> Result<ReplayReport, String> {
@@ -117,7 +117,10 @@ async fn run(
             match tokio::time::timeout(idle, pty.read(&mut buf)).await {
                 Ok(Ok(n)) if n > 0 => received.extend(slip.push_collect(&buf[..n])),
                 // No host yet (EIO until the slave is opened): poll.
-                Ok(_) => tokio::time::sleep(Duration::from_millis(5)).await,
+                Ok(_) => {
+                    pty.reregister().map_err(|e| e.to_string())?;
+                    tokio::time::sleep(Duration::from_millis(5)).await
+                }
                 Err(_) => {
                     return Err(format!(
                         "entry {i}: no host frame within {} ms, expected {}",

@@ -129,8 +129,6 @@ enum Input {
 struct Serving {
     abs: u64,
     pass: u32,
-    /// Back/Jump moved away from it: it is not confirmed when the next request comes.
-    void: bool,
     /// The carriage started it before its line arrived: it must be ripped back and re-knitted.
     late: bool,
     /// Direction the carriage was first seen inside the working range on this line.
@@ -259,17 +257,15 @@ impl Session {
     /// The first pass not confirmed knitted.
     fn resume_point(&self) -> u32 {
         match self.serving {
-            Some(s) if !s.void => s.pass,
-            _ => self.next,
+            Some(s) => s.pass,
+            None => self.next,
         }
     }
 
     /// After a disconnect the line out is not confirmed: knit it again.
     fn lose_serving(&mut self) {
         if let Some(s) = self.serving.take() {
-            if !s.void {
-                self.next = s.pass;
-            }
+            self.next = s.pass;
         }
     }
 
@@ -412,9 +408,14 @@ impl Session {
         Ok(())
     }
 
-    /// Back N courses / jump to a course: the next line served is the target pass.
+    /// Back N courses / jump to a course. A line already out is knitted anyway (the firmware
+    /// has it), so N counts back from the pass after it; the target is served on the next
+    /// line request.
     async fn navigate(&mut self, cmd: &OperatorCommand) -> Step<()> {
-        let from = self.resume_point();
+        let from = match self.serving {
+            Some(s) => s.pass + 1,
+            None => self.next,
+        };
         let target = match *cmd {
             OperatorCommand::Back { courses } => self.plan.back_from(from, courses),
             OperatorCommand::Jump { course } => match self.plan.first_pass_of_course(course) {
@@ -429,9 +430,6 @@ impl Session {
             },
             _ => return Ok(()),
         };
-        if let Some(s) = self.serving.as_mut() {
-            s.void = true;
-        }
         self.next = target;
         self.save_cursor(false).await?;
         self.link_state(
@@ -717,9 +715,10 @@ impl Session {
     }
 
     /// Serves line `abs`: the next pass, or the lastLine row and the end of the job.
+    /// Serves line `abs`: the next pass, or the lastLine row and the end of the job.
     async fn serve(&mut self, link: &mut Link, abs: u64, late: bool) -> Step<Option<KnitOutcome>> {
         if self.next >= self.plan.len() {
-            return self.finish(link, abs).await.map(Some);
+            return self.finish(link, abs, None).await.map(Some);
         }
         let pass = self.next;
         self.next += 1;
@@ -728,7 +727,6 @@ impl Session {
         self.serving = Some(Serving {
             abs,
             pass,
-            void: false,
             late,
             inside_dir: None,
         });
@@ -736,7 +734,13 @@ impl Session {
     }
 
     /// The blank lastLine row, then the reqInfo barrier so the final frame is not lost on close.
-    async fn finish(&mut self, link: &mut Link, abs: u64) -> Step<KnitOutcome> {
+    /// `confirmed` is the last real pass when this very request confirmed it.
+    async fn finish(
+        &mut self,
+        link: &mut Link,
+        abs: u64,
+        confirmed: Option<u32>,
+    ) -> Step<KnitOutcome> {
         let last = HostMessage::CnfLine {
             line: abs as u8,
             color: 0,
@@ -749,6 +753,12 @@ impl Session {
         self.serving = None;
         self.next = self.plan.len();
         self.save_cursor(true).await?;
+        if let Some(pass) = confirmed {
+            self.emit(KnitEvent::PassDone {
+                pass,
+                course: self.plan.course_of(pass),
+            });
+        }
         let deadline = Instant::now() + self.t.barrier;
         let mut barrier_passed = false;
         'barrier: while Instant::now() < deadline {
@@ -831,8 +841,14 @@ impl Session {
                             if awaiting_rip_back || self.paused {
                                 pending = Some(abs);
                                 pending_late = late;
-                            } else if let Some(outcome) = self.serve(link, abs, late).await? {
-                                return Ok(outcome);
+                            } else if self.next >= self.plan.len() {
+                                let done = match confirmed {
+                                    Confirmed::Done(pass) => Some(pass),
+                                    _ => None,
+                                };
+                                return self.finish(link, abs, done).await;
+                            } else {
+                                self.serve(link, abs, late).await?;
                             }
                             self.save_cursor(false).await?;
                             match confirmed {
@@ -963,7 +979,6 @@ impl Session {
     fn confirm_serving(&mut self) -> Confirmed {
         match self.serving.take() {
             None => Confirmed::Nothing,
-            Some(s) if s.void => Confirmed::Nothing,
             Some(s) if s.late => {
                 // Knit it again on the next line: the row started with the previous pattern.
                 self.next = s.pass;
