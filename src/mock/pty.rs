@@ -65,13 +65,16 @@ impl Pty {
     /// open: call [`Pty::reregister`] before reading again.
     pub async fn read(&self, buf: &mut [u8]) -> io::Result<usize> {
         let fd = self.fd()?;
-        let mut guard = fd.readable().await?;
-        match guard.try_io(|fd| nix::unistd::read(fd.get_ref(), buf).map_err(io::Error::from)) {
-            Ok(result) => result,
-            // Readiness without data: after a hang-up tokio keeps reporting the fd ready, so
-            // waiting again would spin. Report it; the caller re-registers and polls.
-            Err(_would_block) => Err(io::Error::other("readiness without data (hang-up)")),
+        // The first readiness without data is stale (cleared now); a second one in a row means
+        // a hang-up: tokio then keeps the fd ready for good and waiting again would spin.
+        for _ in 0..2 {
+            let mut guard = fd.readable().await?;
+            match guard.try_io(|fd| nix::unistd::read(fd.get_ref(), buf).map_err(io::Error::from)) {
+                Ok(result) => return result,
+                Err(_would_block) => continue,
+            }
         }
+        Err(io::Error::other("readiness without data (hang-up)"))
     }
 
     /// Writes to the host; bytes nobody reads are lost, as on a real serial line.

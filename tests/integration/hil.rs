@@ -507,12 +507,9 @@ knitd_test!(hil_kill_the_host_mid_job_and_restart, |dir| {
         .unwrap();
     assert!(!cursor.finished);
     let c = cursor.pass as usize;
-    // Passes the carriage finished after the last durable confirmation are knitted again.
-    assert!(
-        c <= first.len() && first.len() <= c + 2,
-        "cursor {c}, {} knitted",
-        first.len()
-    );
+    // The cursor is never ahead of what was knitted; passes the carriage finished after the
+    // last durable save are knitted again after the restart (the operator confirms the course).
+    assert!(c <= first.len(), "cursor {c}, {} knitted", first.len());
 
     let out = util::knitd()
         .arg("knit")

@@ -1,1 +1,137 @@
-//! `knitd bench serial` (filled in below).
+//! `knitd bench serial`: host response time over a pseudo-terminal, measured on the device
+//! side (the mock): from writing reqLine to reading the matching cnfLine — both pty hops and
+//! the driver's whole turn-around, over a long synthetic job. Prints p50/p99/max.
+
+use std::time::{Duration, Instant};
+
+use miette::IntoDiagnostic;
+use tokio::sync::{broadcast, mpsc};
+
+use super::session::{run_job, KnitJob, KnitOutcome, Timeouts};
+use crate::knitmap::Direction;
+use crate::machine::stream::{NeedleStream, Pass, StreamHeader, NEEDLE_STREAM_FORMAT};
+use crate::mock::{FaultPlan, MockConfig, MockMachine};
+
+/// Options of `knitd bench serial`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Passes in the synthetic job.
+    #[arg(long, default_value_t = 1000)]
+    pub passes: u32,
+    /// Mock carriage speed, needles per second (high, so the host is the only wait).
+    #[arg(long, default_value_t = 100_000.0)]
+    pub speed: f64,
+}
+
+/// A job over the whole 200-needle bed with a different pattern on every pass.
+fn synthetic_job(passes: u32) -> NeedleStream {
+    let passes = (0..passes)
+        .map(|p| {
+            let mut bytes = [0u8; 25];
+            for n in 0..200u32 {
+                if (n * 7 + p * 5) % 9 < 4 {
+                    bytes[(n / 8) as usize] |= 1 << (n % 8);
+                }
+            }
+            Pass {
+                pass: p,
+                course: Some(p),
+                direction: if p % 2 == 0 {
+                    Direction::Right
+                } else {
+                    Direction::Left
+                },
+                working: [0, 199],
+                hold: vec![],
+                selection: bytes.iter().map(|b| format!("{b:02x}")).collect(),
+                feeder_a: "firm".into(),
+                feeder_b: "soft".into(),
+                notes: vec![],
+            }
+        })
+        .collect();
+    NeedleStream {
+        header: StreamHeader {
+            format: NEEDLE_STREAM_FORMAT.into(),
+            machine: "kh868".into(),
+            needle_count: 200,
+            wale0_needle: 0,
+        },
+        passes,
+    }
+}
+
+fn percentile(sorted: &[Duration], q: f64) -> Duration {
+    if sorted.is_empty() {
+        return Duration::ZERO;
+    }
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+pub fn run(args: Args) -> miette::Result<()> {
+    let dir = tempfile::tempdir().into_diagnostic()?;
+    let link = dir.path().join("kh868");
+    let mock = MockMachine::start(MockConfig {
+        machine_code: 1,
+        speed: args.speed,
+        faults: FaultPlan::none(),
+        record: None,
+        link: Some(link.clone()),
+        transcript: None,
+    })?;
+    let job = KnitJob {
+        job_id: "bench".into(),
+        stream: synthetic_job(args.passes),
+        cursor_path: dir.path().join("cursor.json"),
+        auto_confirm: true,
+        timeouts: Timeouts::default(),
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .into_diagnostic()?;
+    let started = Instant::now();
+    let port = link.to_string_lossy().into_owned();
+    let outcome = runtime.block_on(async move {
+        let (_cmd_tx, cmd_rx) = mpsc::channel(1);
+        let (ev_tx, _ev_rx) = broadcast::channel(16);
+        run_job(&port, job, cmd_rx, ev_tx).await
+    })?;
+    let wall = started.elapsed();
+    let status = mock.stop();
+    if outcome != KnitOutcome::Finished {
+        return Err(miette::miette!("the bench job did not finish: {outcome:?}"));
+    }
+    let mut times = status.response_times.clone();
+    times.sort_unstable();
+    println!(
+        "bench serial: {} passes over a pty, mock carriage at {} needles/s",
+        args.passes, args.speed
+    );
+    println!(
+        "  host response (reqLine written → cnfLine read, device side), n = {}",
+        times.len()
+    );
+    println!(
+        "  p50 {:.3} ms   p99 {:.3} ms   max {:.3} ms",
+        ms(percentile(&times, 0.50)),
+        ms(percentile(&times, 0.99)),
+        ms(percentile(&times, 1.0))
+    );
+    println!(
+        "  wire time of one cnfLine at 115200 baud: {:.2} ms (30 bytes + framing)",
+        32.0 * 10.0 / 115_200.0 * 1e3
+    );
+    println!(
+        "  job wall time {:.2} s ({:.0} passes/s), cursor saved (fsync) after every pass",
+        wall.as_secs_f64(),
+        f64::from(args.passes) / wall.as_secs_f64()
+    );
+    Ok(())
+}

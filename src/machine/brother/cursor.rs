@@ -48,6 +48,71 @@ impl Cursor {
     }
 }
 
+/// Saves cursors in the background so the serial loop never waits for an fsync. Saves are
+/// coalesced: if passes come faster than the disk, the newest cursor is the one written next.
+pub(crate) struct CursorWriter {
+    path: PathBuf,
+    latest: tokio::sync::watch::Sender<(u64, Option<Cursor>)>,
+    saved: tokio::sync::watch::Receiver<(u64, Option<String>)>,
+    seq: u64,
+}
+
+impl CursorWriter {
+    /// Starts the writer task (inside a tokio runtime).
+    pub fn start(path: PathBuf) -> CursorWriter {
+        let (latest, mut latest_rx) = tokio::sync::watch::channel((0u64, None::<Cursor>));
+        let (saved_tx, saved) = tokio::sync::watch::channel((0u64, None::<String>));
+        let task_path = path.clone();
+        tokio::spawn(async move {
+            let mut error: Option<String> = None;
+            while latest_rx.changed().await.is_ok() {
+                let (seq, cursor) = latest_rx.borrow_and_update().clone();
+                let Some(cursor) = cursor else { continue };
+                let path = task_path.clone();
+                match tokio::task::spawn_blocking(move || cursor.save(&path)).await {
+                    Ok(Ok(())) => {}
+                    Ok(Err(e)) => error = Some(e.to_string()),
+                    Err(e) => error = Some(format!("the saving task failed: {e}")),
+                }
+                saved_tx.send_replace((seq, error.clone()));
+            }
+        });
+        CursorWriter {
+            path,
+            latest,
+            saved,
+            seq: 0,
+        }
+    }
+
+    fn check(&self) -> Result<(), DriverError> {
+        match &self.saved.borrow().1 {
+            Some(detail) => Err(io_err(&self.path, detail.clone())),
+            None => Ok(()),
+        }
+    }
+
+    /// Queues `cursor` for saving; fails if an earlier save failed.
+    pub fn submit(&mut self, cursor: Cursor) -> Result<(), DriverError> {
+        self.check()?;
+        self.seq += 1;
+        self.latest.send_replace((self.seq, Some(cursor)));
+        Ok(())
+    }
+
+    /// Waits until the newest submitted cursor is on disk.
+    pub async fn flush(&mut self) -> Result<(), DriverError> {
+        let seq = self.seq;
+        if seq > 0 {
+            self.saved
+                .wait_for(|(saved, err)| *saved >= seq || err.is_some())
+                .await
+                .map_err(|_| io_err(&self.path, "the cursor writer stopped".to_string()))?;
+        }
+        self.check()
+    }
+}
+
 fn io_err(path: &Path, detail: String) -> DriverError {
     DriverError::CursorIo {
         path: PathBuf::from(path),
@@ -73,6 +138,25 @@ mod tests {
         };
         c.save(&path).unwrap();
         assert_eq!(Cursor::load(&path).unwrap(), Some(c));
+    }
+
+    #[tokio::test]
+    async fn background_writer_flushes_the_newest_cursor() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cursor.json");
+        let mut w = CursorWriter::start(path.clone());
+        for pass in 0..50 {
+            w.submit(Cursor {
+                job_id: "j".into(),
+                pass,
+                course: None,
+                total_passes: 50,
+                finished: false,
+            })
+            .unwrap();
+        }
+        w.flush().await.unwrap();
+        assert_eq!(Cursor::load(&path).unwrap().unwrap().pass, 49);
     }
 
     #[test]

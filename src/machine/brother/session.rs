@@ -13,7 +13,7 @@ use std::time::Duration;
 use tokio::sync::{broadcast, mpsc};
 use tokio::time::Instant;
 
-use super::cursor::Cursor;
+use super::cursor::{Cursor, CursorWriter};
 use super::error::DriverError;
 use super::lines::{LineTracker, Request};
 use super::link::{Link, LinkLost};
@@ -147,10 +147,10 @@ pub async fn run_job(
         return Ok(KnitOutcome::Finished);
     };
     let mut s = Session {
+        cursor: CursorWriter::start(job.cursor_path.clone()),
         port: port.to_string(),
         plan,
         job_id: job.job_id,
-        cursor_path: job.cursor_path,
         auto_confirm: job.auto_confirm,
         t: job.timeouts,
         commands,
@@ -177,8 +177,14 @@ pub async fn run_job(
             Err(e) => Err(e),
         };
         match result {
-            Ok(outcome) | Err(Stop::Outcome(outcome)) => return Ok(outcome),
+            Ok(outcome) | Err(Stop::Outcome(outcome)) => {
+                s.cursor.flush().await?;
+                return Ok(outcome);
+            }
             Err(Stop::Fatal(e)) => {
+                if let Err(flush) = s.cursor.flush().await {
+                    tracing::warn!(error = %flush, "cursor not saved");
+                }
                 s.emit(KnitEvent::Failed {
                     message: e.to_string(),
                 });
@@ -226,10 +232,10 @@ pub(crate) fn load_resume_point(
 }
 
 pub(crate) struct Session {
+    cursor: CursorWriter,
     port: String,
     plan: JobPlan,
     job_id: String,
-    cursor_path: PathBuf,
     auto_confirm: bool,
     t: Timeouts,
     commands: mpsc::Receiver<OperatorCommand>,
@@ -277,7 +283,8 @@ impl Session {
         }
     }
 
-    async fn save_cursor(&self, finished: bool) -> Step<()> {
+    /// Queues the cursor (first pass not confirmed) for a durable save in the background.
+    fn save_cursor(&mut self, finished: bool) -> Step<()> {
         let pass = self.resume_point();
         let cursor = Cursor {
             job_id: self.job_id.clone(),
@@ -286,15 +293,13 @@ impl Session {
             total_passes: self.plan.len(),
             finished,
         };
-        let path = self.cursor_path.clone();
-        let saved = tokio::task::spawn_blocking(move || cursor.save(&path)).await;
-        match saved {
-            Ok(r) => r.map_err(Stop::Fatal),
-            Err(e) => Err(Stop::Fatal(DriverError::CursorIo {
-                path: self.cursor_path.clone(),
-                detail: format!("the saving task failed: {e}"),
-            })),
-        }
+        self.cursor.submit(cursor).map_err(Stop::Fatal)
+    }
+
+    /// Saves the cursor and waits until it is on disk.
+    async fn save_cursor_now(&mut self, finished: bool) -> Step<()> {
+        self.save_cursor(finished)?;
+        self.cursor.flush().await.map_err(Stop::Fatal)
     }
 
     async fn next_input(&mut self, link: &mut Link, deadline: Option<Instant>) -> Step<Input> {
@@ -431,7 +436,7 @@ impl Session {
             _ => return Ok(()),
         };
         self.next = target;
-        self.save_cursor(false).await?;
+        self.save_cursor_now(false).await?;
         self.link_state(
             self.current_state(),
             format!(
@@ -671,7 +676,7 @@ impl Session {
                 }
             }
         }
-        if let Err(Stop::Fatal(e)) = self.save_cursor(false).await {
+        if let Err(Stop::Fatal(e)) = self.save_cursor_now(false).await {
             tracing::warn!(error = %e, "cursor not saved on cancel");
         }
         self.emit(KnitEvent::Cancelled { pass });
@@ -686,7 +691,7 @@ impl Session {
     async fn stop_safely(&mut self, link: &mut Link, reason: String) -> Stop {
         let _ = link.send(&HostMessage::Quit).await;
         self.lose_serving();
-        if let Err(Stop::Fatal(e)) = self.save_cursor(false).await {
+        if let Err(Stop::Fatal(e)) = self.save_cursor_now(false).await {
             return Stop::Fatal(e);
         }
         let pass = self.resume_point();
@@ -752,7 +757,7 @@ impl Session {
         link.send(&last).await.map_err(Stop::Lost)?;
         self.serving = None;
         self.next = self.plan.len();
-        self.save_cursor(true).await?;
+        self.save_cursor_now(true).await?;
         if let Some(pass) = confirmed {
             self.emit(KnitEvent::PassDone {
                 pass,
@@ -850,7 +855,7 @@ impl Session {
                             } else {
                                 self.serve(link, abs, late).await?;
                             }
-                            self.save_cursor(false).await?;
+                            self.save_cursor(false)?;
                             match confirmed {
                                 Confirmed::Done(pass) => self.emit(KnitEvent::PassDone {
                                     pass,
