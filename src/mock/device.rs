@@ -459,13 +459,13 @@ impl Device {
         self.pos += d;
         self.steps_since_report += 1;
         match self.state {
-            FirmwareState::Init => {
-                if self.dir == direction::RIGHT && self.pos == LEFT_HALL_POSITION {
-                    // The left hall sensor sees a K carriage (reading above 600).
-                    self.ind_state(700);
-                    self.state = FirmwareState::Ready;
-                    self.moving = false;
-                }
+            FirmwareState::Init
+                if self.dir == direction::RIGHT && self.pos == LEFT_HALL_POSITION =>
+            {
+                // The left hall sensor sees a K carriage (reading above 600).
+                self.ind_state(700);
+                self.state = FirmwareState::Ready;
+                self.moving = false;
             }
             FirmwareState::Knit => self.knit_step(now),
             _ => {}

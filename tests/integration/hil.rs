@@ -575,3 +575,30 @@ knitd_test!(hil_transcript_replays_against_the_driver, |dir| {
     let _ = knit(&dir.join("replay2"), j, no_script);
     assert!(replay.join().is_err(), "a changed line must not replay");
 });
+
+knitd_test!(hil_golden_transcript_still_replays, |dir| {
+    // Recorded with `knitd mock --transcript` and `knitd knit --yes` on the 5-pass plan next to
+    // it: the driver must still say exactly the same on the wire.
+    let base = util::repo_root().join("firmware-protocols/transcripts");
+    let stream = knitd::machine::brother::stream_file::read_needle_stream(
+        &base.join("kh868-5-passes.needles.jsonl"),
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(base.join("kh868-5-passes.transcript.jsonl")).unwrap();
+    let entries = knitd::mock::transcript::parse(&text).unwrap();
+    let replay =
+        knitd::mock::replay::Replay::start(&entries, dir.join("golden"), Duration::from_secs(5))
+            .unwrap();
+    let j = KnitJob {
+        job_id: "golden".into(),
+        stream,
+        cursor_path: dir.join("cursor.json"),
+        auto_confirm: true,
+        timeouts: fast_timeouts(),
+    };
+    let run = knit(&dir.join("golden"), j, no_script);
+    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
+    let report = replay.join().unwrap();
+    // reqInfo, quit, reqInit, reqStart, 5 × cnfLine, lastLine (sent twice), reqInfo.
+    assert_eq!(report.host_frames_matched, 11, "{report:?}");
+});

@@ -22,7 +22,7 @@ pub struct JobPlan {
 
 /// Decodes lowercase or uppercase hex.
 pub fn decode_hex(text: &str) -> Option<Vec<u8>> {
-    if !text.len().is_multiple_of(2) {
+    if text.len() % 2 != 0 {
         return None;
     }
     (0..text.len())
