@@ -13,7 +13,7 @@ use std::time::Duration;
 use tokio::sync::{broadcast, mpsc};
 use tokio::time::Instant;
 
-use super::cursor::Cursor;
+use super::cursor::{Cursor, CursorWriter};
 use super::error::DriverError;
 use super::lines::{LineTracker, Request};
 use super::link::{Link, LinkLost};
@@ -129,8 +129,6 @@ enum Input {
 struct Serving {
     abs: u64,
     pass: u32,
-    /// Back/Jump moved away from it: it is not confirmed when the next request comes.
-    void: bool,
     /// The carriage started it before its line arrived: it must be ripped back and re-knitted.
     late: bool,
     /// Direction the carriage was first seen inside the working range on this line.
@@ -149,10 +147,10 @@ pub async fn run_job(
         return Ok(KnitOutcome::Finished);
     };
     let mut s = Session {
+        cursor: CursorWriter::start(job.cursor_path.clone()),
         port: port.to_string(),
         plan,
         job_id: job.job_id,
-        cursor_path: job.cursor_path,
         auto_confirm: job.auto_confirm,
         t: job.timeouts,
         commands,
@@ -179,8 +177,14 @@ pub async fn run_job(
             Err(e) => Err(e),
         };
         match result {
-            Ok(outcome) | Err(Stop::Outcome(outcome)) => return Ok(outcome),
+            Ok(outcome) | Err(Stop::Outcome(outcome)) => {
+                s.cursor.flush().await?;
+                return Ok(outcome);
+            }
             Err(Stop::Fatal(e)) => {
+                if let Err(flush) = s.cursor.flush().await {
+                    tracing::warn!(error = %flush, "cursor not saved");
+                }
                 s.emit(KnitEvent::Failed {
                     message: e.to_string(),
                 });
@@ -228,10 +232,10 @@ pub(crate) fn load_resume_point(
 }
 
 pub(crate) struct Session {
+    cursor: CursorWriter,
     port: String,
     plan: JobPlan,
     job_id: String,
-    cursor_path: PathBuf,
     auto_confirm: bool,
     t: Timeouts,
     commands: mpsc::Receiver<OperatorCommand>,
@@ -259,17 +263,15 @@ impl Session {
     /// The first pass not confirmed knitted.
     fn resume_point(&self) -> u32 {
         match self.serving {
-            Some(s) if !s.void => s.pass,
-            _ => self.next,
+            Some(s) => s.pass,
+            None => self.next,
         }
     }
 
     /// After a disconnect the line out is not confirmed: knit it again.
     fn lose_serving(&mut self) {
         if let Some(s) = self.serving.take() {
-            if !s.void {
-                self.next = s.pass;
-            }
+            self.next = s.pass;
         }
     }
 
@@ -281,7 +283,8 @@ impl Session {
         }
     }
 
-    async fn save_cursor(&self, finished: bool) -> Step<()> {
+    /// Queues the cursor (first pass not confirmed) for a durable save in the background.
+    fn save_cursor(&mut self, finished: bool) -> Step<()> {
         let pass = self.resume_point();
         let cursor = Cursor {
             job_id: self.job_id.clone(),
@@ -290,15 +293,13 @@ impl Session {
             total_passes: self.plan.len(),
             finished,
         };
-        let path = self.cursor_path.clone();
-        let saved = tokio::task::spawn_blocking(move || cursor.save(&path)).await;
-        match saved {
-            Ok(r) => r.map_err(Stop::Fatal),
-            Err(e) => Err(Stop::Fatal(DriverError::CursorIo {
-                path: self.cursor_path.clone(),
-                detail: format!("the saving task failed: {e}"),
-            })),
-        }
+        self.cursor.submit(cursor).map_err(Stop::Fatal)
+    }
+
+    /// Saves the cursor and waits until it is on disk.
+    async fn save_cursor_now(&mut self, finished: bool) -> Step<()> {
+        self.save_cursor(finished)?;
+        self.cursor.flush().await.map_err(Stop::Fatal)
     }
 
     async fn next_input(&mut self, link: &mut Link, deadline: Option<Instant>) -> Step<Input> {
@@ -412,9 +413,14 @@ impl Session {
         Ok(())
     }
 
-    /// Back N courses / jump to a course: the next line served is the target pass.
+    /// Back N courses / jump to a course. A line already out is knitted anyway (the firmware
+    /// has it), so N counts back from the pass after it; the target is served on the next
+    /// line request.
     async fn navigate(&mut self, cmd: &OperatorCommand) -> Step<()> {
-        let from = self.resume_point();
+        let from = match self.serving {
+            Some(s) => s.pass + 1,
+            None => self.next,
+        };
         let target = match *cmd {
             OperatorCommand::Back { courses } => self.plan.back_from(from, courses),
             OperatorCommand::Jump { course } => match self.plan.first_pass_of_course(course) {
@@ -429,11 +435,8 @@ impl Session {
             },
             _ => return Ok(()),
         };
-        if let Some(s) = self.serving.as_mut() {
-            s.void = true;
-        }
         self.next = target;
-        self.save_cursor(false).await?;
+        self.save_cursor_now(false).await?;
         self.link_state(
             self.current_state(),
             format!(
@@ -673,7 +676,7 @@ impl Session {
                 }
             }
         }
-        if let Err(Stop::Fatal(e)) = self.save_cursor(false).await {
+        if let Err(Stop::Fatal(e)) = self.save_cursor_now(false).await {
             tracing::warn!(error = %e, "cursor not saved on cancel");
         }
         self.emit(KnitEvent::Cancelled { pass });
@@ -688,7 +691,7 @@ impl Session {
     async fn stop_safely(&mut self, link: &mut Link, reason: String) -> Stop {
         let _ = link.send(&HostMessage::Quit).await;
         self.lose_serving();
-        if let Err(Stop::Fatal(e)) = self.save_cursor(false).await {
+        if let Err(Stop::Fatal(e)) = self.save_cursor_now(false).await {
             return Stop::Fatal(e);
         }
         let pass = self.resume_point();
@@ -717,9 +720,10 @@ impl Session {
     }
 
     /// Serves line `abs`: the next pass, or the lastLine row and the end of the job.
+    /// Serves line `abs`: the next pass, or the lastLine row and the end of the job.
     async fn serve(&mut self, link: &mut Link, abs: u64, late: bool) -> Step<Option<KnitOutcome>> {
         if self.next >= self.plan.len() {
-            return self.finish(link, abs).await.map(Some);
+            return self.finish(link, abs, None).await.map(Some);
         }
         let pass = self.next;
         self.next += 1;
@@ -728,7 +732,6 @@ impl Session {
         self.serving = Some(Serving {
             abs,
             pass,
-            void: false,
             late,
             inside_dir: None,
         });
@@ -736,7 +739,13 @@ impl Session {
     }
 
     /// The blank lastLine row, then the reqInfo barrier so the final frame is not lost on close.
-    async fn finish(&mut self, link: &mut Link, abs: u64) -> Step<KnitOutcome> {
+    /// `confirmed` is the last real pass when this very request confirmed it.
+    async fn finish(
+        &mut self,
+        link: &mut Link,
+        abs: u64,
+        confirmed: Option<u32>,
+    ) -> Step<KnitOutcome> {
         let last = HostMessage::CnfLine {
             line: abs as u8,
             color: 0,
@@ -748,7 +757,13 @@ impl Session {
         link.send(&last).await.map_err(Stop::Lost)?;
         self.serving = None;
         self.next = self.plan.len();
-        self.save_cursor(true).await?;
+        self.save_cursor_now(true).await?;
+        if let Some(pass) = confirmed {
+            self.emit(KnitEvent::PassDone {
+                pass,
+                course: self.plan.course_of(pass),
+            });
+        }
         let deadline = Instant::now() + self.t.barrier;
         let mut barrier_passed = false;
         'barrier: while Instant::now() < deadline {
@@ -831,10 +846,16 @@ impl Session {
                             if awaiting_rip_back || self.paused {
                                 pending = Some(abs);
                                 pending_late = late;
-                            } else if let Some(outcome) = self.serve(link, abs, late).await? {
-                                return Ok(outcome);
+                            } else if self.next >= self.plan.len() {
+                                let done = match confirmed {
+                                    Confirmed::Done(pass) => Some(pass),
+                                    _ => None,
+                                };
+                                return self.finish(link, abs, done).await;
+                            } else {
+                                self.serve(link, abs, late).await?;
                             }
-                            self.save_cursor(false).await?;
+                            self.save_cursor(false)?;
                             match confirmed {
                                 Confirmed::Done(pass) => self.emit(KnitEvent::PassDone {
                                     pass,
@@ -963,7 +984,6 @@ impl Session {
     fn confirm_serving(&mut self) -> Confirmed {
         match self.serving.take() {
             None => Confirmed::Nothing,
-            Some(s) if s.void => Confirmed::Nothing,
             Some(s) if s.late => {
                 // Knit it again on the next line: the row started with the previous pattern.
                 self.next = s.pass;
