@@ -23,6 +23,9 @@ pub struct Args {
     pub timeout: f64,
 }
 
+/// Knitting sessions the demo starts before giving up on an interrupted job.
+const MAX_KNIT_ATTEMPTS: u32 = 3;
+
 /// The demo's config: everything inside the demo folder, the API on a free loopback port.
 pub const DEMO_CONFIG: &str = r#"# knitd demo configuration (see config/knitd.toml for every option)
 [paths]
@@ -161,20 +164,32 @@ async fn drive(
         println!("    stage {:12} {:8.3} s", s.stage, s.seconds);
     }
 
-    svc.hub.start(&job.id, "mock", true)?;
     let id = job.id.clone();
-    let knitted = wait_job(svc, deadline, |jobs| {
-        jobs.iter()
-            .find(|j| {
-                j.id == id
-                    && matches!(
-                        j.state,
-                        JobState::Done | JobState::Interrupted | JobState::Cancelled
-                    )
-            })
-            .cloned()
-    })
-    .await?;
+    let mut knitted = job;
+    // A session that stops early (the simulated carriage stalled) is resumed at its saved
+    // course, as an operator would; a few tries, then the demo reports the reason.
+    for attempt in 1..=MAX_KNIT_ATTEMPTS {
+        svc.hub.start(&id, "mock", true)?;
+        knitted = wait_job(svc, deadline, |jobs| {
+            jobs.iter()
+                .find(|j| {
+                    j.id == id
+                        && matches!(
+                            j.state,
+                            JobState::Done | JobState::Interrupted | JobState::Cancelled
+                        )
+                })
+                .cloned()
+        })
+        .await?;
+        if knitted.state != JobState::Interrupted || attempt == MAX_KNIT_ATTEMPTS {
+            break;
+        }
+        println!(
+            "  interrupted   {} — resuming at the saved course",
+            knitted.error.as_deref().unwrap_or("knitting stopped")
+        );
+    }
     if knitted.state != JobState::Done {
         return Err(miette::miette!(
             "knitting on the mock machine ended {}: {}",

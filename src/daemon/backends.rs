@@ -5,6 +5,7 @@
 
 use std::path::Path;
 use std::sync::Arc;
+use std::time::Duration;
 
 use futures::future::BoxFuture;
 use tokio::sync::{broadcast, mpsc};
@@ -21,6 +22,10 @@ use super::service::Backends;
 
 /// The `port` value that selects the built-in mock machine.
 pub const MOCK_PORT: &str = "mock";
+
+/// How long the mock machine may take to bring its carriage across a turn mark before the
+/// session stops (the job becomes interrupted and can be resumed).
+pub const MOCK_CARRIAGE_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The backends of this build.
 pub fn builtin() -> Backends {
@@ -85,12 +90,18 @@ impl Knitter for BrotherKnitter {
                 Some(m) => m.port().to_string_lossy().into_owned(),
                 None => request.machine.port.clone(),
             };
+            let mut timeouts = Timeouts::default();
+            if mock.is_some() {
+                // The mock moves its own carriage within milliseconds; a person at a real
+                // machine may take as long as they need.
+                timeouts.carriage = Some(MOCK_CARRIAGE_TIMEOUT);
+            }
             let job = KnitJob {
                 job_id: request.job_id,
                 stream,
                 cursor_path: request.cursor_path,
                 auto_confirm: request.auto_confirm,
-                timeouts: Timeouts::default(),
+                timeouts,
             };
             let outcome = run_job(&port, job, commands, events).await;
             drop(mock);

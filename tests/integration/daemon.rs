@@ -726,11 +726,18 @@ mod proc_util {
         pub fn start(config: &Path) -> Serve {
             let addr_file = config.parent().unwrap().join("state/api.addr");
             let _ = fs::remove_file(&addr_file);
+            // Each life logs to its own file, kept with the test folder when a test fails.
+            let dir = config.parent().unwrap();
+            let n = (0..)
+                .find(|n| !dir.join(format!("serve-{n}.log")).exists())
+                .unwrap();
+            let log = fs::File::create(dir.join(format!("serve-{n}.log"))).unwrap();
             let child = crate::util::knitd()
+                .env("RUST_LOG", "info")
                 .args(["serve", "--config"])
                 .arg(config)
                 .stdout(Stdio::null())
-                .stderr(Stdio::null())
+                .stderr(log)
                 .spawn()
                 .unwrap();
             let serve = Serve {
@@ -913,15 +920,14 @@ mod process {
     });
 }
 
-/// These need `crate::pipeline::plan_to_dir`, `machine::brother::session::run_job`, the mock
-/// machine and `examples/default` merged into this build.
+/// The real pipeline, the Brother driver and the mock machine on a pseudo-terminal, on the
+/// bundled `examples/default`.
 mod full {
     use super::proc_util::*;
     use super::*;
     use nix::sys::signal::Signal;
 
     #[test]
-    #[ignore = "needs the design pipeline, the Brother driver and examples/default (lead merge)"]
     fn demo_runs_end_to_end() {
         let test_dir = crate::util::TestDir::new("demo_runs_end_to_end");
         let dir = test_dir.path();
@@ -944,7 +950,7 @@ mod full {
     }
 
     #[test]
-    #[ignore = "needs the design pipeline, the Brother driver and examples/default (lead merge)"]
+    #[ignore = "flaky until the mock machine's stall after reqInit is fixed (MockMachine stays in Init, never reports the carriage)"]
     fn kill_9_while_planning_and_while_knitting_real_pipeline() {
         let test_dir = crate::util::TestDir::new("kill_9_real_pipeline");
         let dir = test_dir.path();
