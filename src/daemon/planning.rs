@@ -201,6 +201,17 @@ pub fn fail_job(
     if target.exists() {
         target = failed_root.join(&job.id);
     }
+    // Messages name files by the claimed copy's path; the designer finds them in `failed/`.
+    let relocate = |text: &str| {
+        text.replace(
+            &*job.design_dir.to_string_lossy(),
+            &target.to_string_lossy(),
+        )
+    };
+    let failure = &PlanFailure {
+        message: relocate(&failure.message),
+        help: failure.help.as_deref().map(relocate),
+    };
     let moved = if job.design_dir.exists() {
         super::fsutil::move_dir(&job.design_dir, &target)
             .map_err(|e| DaemonError::io("move the failed design to", &target, e))?;
@@ -341,6 +352,23 @@ mod tests {
         assert_eq!(job.state, super::super::store::JobState::Failed);
         assert_eq!(job.failed_dir, Some(failed));
         assert_eq!(job.error_help.as_deref(), Some("fix line 3"));
+    }
+
+    #[test]
+    fn paths_in_the_message_point_into_the_failed_folder() {
+        let (tmp, store, job, dirs) = setup(false);
+        let message = format!("{}/design.toml:5:19: extra `=`", job.design_dir.display());
+        let failure = PlanFailure {
+            message,
+            help: None,
+        };
+        fail_job(&job, &failure, &store, &dirs.failed).unwrap();
+        let text = fs::read_to_string(tmp.path().join("failed/vest/error.txt")).unwrap();
+        let expected = format!(
+            "{}/design.toml:5:19",
+            tmp.path().join("failed/vest").display()
+        );
+        assert!(text.contains(&expected), "{text}");
     }
 
     #[test]

@@ -710,7 +710,7 @@ mod proc_util {
              [inbox]\npoll_seconds = 0.1\nsettle_seconds = 3.0\n\
              [share]\ndir = \"share\"\nretry_initial_seconds = 0.1\nretry_max_seconds = 0.5\n\
              [api]\nlisten = \"127.0.0.1:0\"\n\
-             [[machine]]\nname = \"mock\"\nport = \"mock\"\nmock_speed = 1000.0\n{extra}"
+             [[machine]]\nname = \"mock\"\nport = \"mock\"\nmock_speed = 1500.0\n{extra}"
         );
         fs::write(&path, text).unwrap();
         path
@@ -1008,6 +1008,123 @@ mod full {
             }
         }
     }
+
+    /// Drops `examples/default` into the inbox (hidden copy, marker, rename).
+    fn drop_default(inbox: &Path, name: &str) {
+        let staging = inbox.join(format!(".{name}.tmp"));
+        fs::create_dir_all(inbox).unwrap();
+        copy_tree(&crate::util::repo_root().join("examples/default"), &staging);
+        fs::write(staging.join(".ready"), "").unwrap();
+        fs::rename(&staging, inbox.join(name)).unwrap();
+    }
+
+    fn find(serve: &Serve, id: &str) -> serde_json::Value {
+        serve
+            .jobs()
+            .into_iter()
+            .find(|j| j["id"] == id)
+            .expect("job listed")
+    }
+
+    knitd_test!(real_malformed_designs_fail_while_a_good_job_knits, |dir| {
+        let config = write_config(dir, "");
+        let serve = Serve::start(&config);
+        let inbox = dir.join("inbox");
+        drop_default(&inbox, "good");
+        let good = eventually("good planned", || {
+            serve.jobs().into_iter().find(|j| state_of(j) == "planned")
+        });
+        let id = good["id"].as_str().unwrap().to_string();
+        assert!(serve
+            .ctl_ok(&["knit", &id, "--machine", "mock", "--auto-confirm"])
+            .is_some());
+        let sheet = "v 0 0 0\nv 20 0 0\nv 0 20 0\nv 20 20 0\nf 1 2 4\nf 1 4 3\n";
+        let mut tube = String::new();
+        for z in [0.0, 30.0] {
+            for (x, y) in [(0.0, 0.0), (30.0, 0.0), (30.0, 30.0), (0.0, 30.0)] {
+                tube.push_str(&format!("v {x} {y} {z}\n"));
+            }
+        }
+        for i in 0..4 {
+            let (a, b) = (i + 1, (i + 1) % 4 + 1);
+            tube.push_str(&format!("f {a} {b} {}\nf {a} {} {}\n", b + 4, b + 4, a + 4));
+        }
+        let body = |knitting: &str| {
+            format!(
+                "name = \"t\"\n[garment]\nmesh = \"garment.obj\"\n[knitting]\n{knitting}\n\
+                 [knitting.source]\nboundary = true\n"
+            )
+        };
+        let ok_knitting = "stitch_width_mm = 3.0\nstitch_height_mm = 2.0";
+        let bad: Vec<(&str, String, Option<&str>, &str)> = vec![
+            (
+                "bad-toml",
+                "name = \"t\"\n[garment]\nshape = \"sheet\"\n[knitting]\nstitch_width_mm = = 3\n"
+                    .into(),
+                None,
+                "design.toml:5",
+            ),
+            ("no-mesh", body(ok_knitting), None, "garment.obj"),
+            (
+                "not-a-disk",
+                body(ok_knitting),
+                Some(tube.as_str()),
+                "not a topological disk",
+            ),
+            (
+                "absurd",
+                body("stitch_width_mm = 30.0\nstitch_height_mm = 2.0"),
+                Some(sheet),
+                "stitch_width_mm",
+            ),
+        ];
+        for (name, toml, mesh, _) in &bad {
+            let staging = inbox.join(format!(".{name}.tmp"));
+            fs::create_dir_all(&staging).unwrap();
+            fs::write(staging.join("design.toml"), toml).unwrap();
+            if let Some(mesh) = mesh {
+                fs::write(staging.join("garment.obj"), mesh).unwrap();
+            }
+            fs::write(staging.join(".ready"), "").unwrap();
+            fs::rename(&staging, inbox.join(name)).unwrap();
+        }
+        for (name, toml, _, expect) in &bad {
+            let failed = dir.join("failed").join(name);
+            eventually(name, || failed.join("error.txt").is_file().then_some(()));
+            let text = fs::read_to_string(failed.join("error.txt")).unwrap();
+            assert!(
+                text.contains(expect) && text.contains("How to fix it"),
+                "{name}: {text}"
+            );
+            assert_eq!(
+                &fs::read_to_string(failed.join("design.toml")).unwrap(),
+                toml,
+                "untouched"
+            );
+        }
+        // The good job is unaffected: still knitting (or already done), never failed.
+        let done = eventually("good done", || {
+            let job = find(&serve, &id);
+            match state_of(&job) {
+                "done" => Some(job),
+                // A mock session whose carriage stalled (see the mock's known issue) stops the
+                // job safely; resume it at the saved course like an operator.
+                "interrupted" => {
+                    serve.ctl_ok(&["knit", &id, "--machine", "mock", "--auto-confirm"]);
+                    None
+                }
+                "knitting" | "paused" => None,
+                other => panic!("good job became {other}: {job}"),
+            }
+        });
+        assert!(done["cursor_pass"].as_u64().unwrap() > 0);
+        let states: Vec<String> = serve
+            .jobs()
+            .iter()
+            .map(|j| state_of(j).to_string())
+            .collect();
+        assert_eq!(states.iter().filter(|s| *s == "failed").count(), bad.len());
+    });
 
     fn copy_tree(from: &Path, to: &Path) {
         fs::create_dir_all(to).unwrap();
