@@ -230,7 +230,7 @@ knitd_test!(bundled_examples_give_valid_streams_knitout_and_dat, |dir| {
         let design =
             knitd::design::load(&crate::util::repo_root().join("examples").join(example)).unwrap();
         let plan = knitd::pipeline::plan(&design, &config, &knitd::progress::NoProgress).unwrap();
-        let map = &plan.map;
+        let map = &plan.surface.map;
         let stream = NeedleStream::from_map(map, &kh868, Placement::Centered).unwrap();
         check_stream(example, map, &kh868, &stream);
         assert_eq!(
