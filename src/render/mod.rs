@@ -1,14 +1,15 @@
 //! Pictures: the knitting map as a PNG (like the left of the paper's Fig. 9).
 //!
 //! One cell per stitch: x = wale (left to right), y = knitting order of the course (the first
-//! course at the bottom). Quads take their yarn region's colour, apexes are red, support
-//! stitches orange; empty cells (no stitch in that course at that wale) are white. A thin
+//! course at the bottom). Quads take their yarn region's colour, in a dark shade where the
+//! stitch is knitted with the firm yarn and a light one for the soft yarn (so the single-jersey
+//! jacquard shows as in the paper's Fig. 15); apexes are red, support stitches orange; empty cells (no stitch in that course at that wale) are white. A thin
 //! darker tick on the starting cell of each course shows the carriage direction.
 //! Produces PNG bytes; no file IO here.
 
 use image::{ImageEncoder, Rgb, RgbImage};
 
-use crate::knitmap::{Direction, KnittingMap, StitchKind};
+use crate::knitmap::{Direction, KnittingMap, StitchKind, Yarn};
 
 /// Errors of the picture stage.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]
@@ -73,8 +74,21 @@ fn hsv(h: f64, s: f64, v: f64) -> Rgb<u8> {
     Rgb([to(r), to(g), to(b)])
 }
 
+/// `c` scaled by `percent` / 100.
+fn shade(c: Rgb<u8>, percent: u32) -> Rgb<u8> {
+    Rgb(c.0.map(|u| (u as u32 * percent / 100) as u8))
+}
+
 fn darker(c: Rgb<u8>) -> Rgb<u8> {
-    Rgb(c.0.map(|u| (u as u32 * 6 / 10) as u8))
+    shade(c, 60)
+}
+
+/// The colour of a quad: its region's colour, shaded by yarn.
+fn quad_colour(region: u32, yarn: Yarn) -> Rgb<u8> {
+    match yarn {
+        Yarn::Soft => region_colour(region),
+        Yarn::Firm => shade(region_colour(region), 72),
+    }
 }
 
 /// The knitting map as PNG bytes.
@@ -123,7 +137,7 @@ pub fn knitting_map_png(map: &KnittingMap, opts: &RenderOptions) -> Result<Vec<u
         let base = match s.kind {
             StitchKind::Apex => APEX,
             StitchKind::Support => SUPPORT,
-            StitchKind::Quad => region_colour(region[s.course as usize]),
+            StitchKind::Quad => quad_colour(region[s.course as usize], s.yarn),
         };
         let is_start = start_wale[s.course as usize] == Some(s.wale);
         let (x0, y0) = (s.wale * cell, y * cell);
