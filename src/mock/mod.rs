@@ -280,8 +280,13 @@ async fn run(
         tokio::select! {
             r = pty.read(&mut buf), if may_read => match r {
                 Ok(n) if n > 0 => { got = n; host_absent_until = None; }
-                _ => {
-                    host_absent_until = Some(tokio::time::Instant::now() + HOST_ABSENT_POLL);
+                other => {
+                    // EIO or end of file: no host has the slave open, poll for one. Stale
+                    // readiness alone (`Other`) only needs a fresh registration.
+                    let stale = matches!(&other, Err(e) if e.kind() == std::io::ErrorKind::Other);
+                    if !stale {
+                        host_absent_until = Some(tokio::time::Instant::now() + HOST_ABSENT_POLL);
+                    }
                     if let Err(e) = pty.reregister() {
                         lock(&status).error = Some(format!("pty: {e}"));
                         break 'main;

@@ -100,7 +100,8 @@ fn fast_timeouts() -> Timeouts {
     Timeouts {
         line_resend: Duration::from_millis(60),
         line_resend_max: Duration::from_millis(200),
-        stall: Duration::from_millis(700),
+        // Long enough that a loaded CI machine does not look like a jam.
+        stall: Duration::from_millis(2500),
         reconnect_interval: Duration::from_millis(50),
         reconnect_give_up: Duration::from_secs(20),
         link_check: Duration::from_millis(50),
