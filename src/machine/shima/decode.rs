@@ -281,6 +281,27 @@ mod tests {
         assert!(courses.iter().any(|c| c.r(bar::HOOK) == 20));
     }
 
+    proptest::proptest! {
+        #[test]
+        fn any_synthetic_map_decodes_back_to_its_knitout(
+            wales in 1u32..30, courses in 1u32..8, seed in 0u32..1000, wedge in proptest::bool::ANY
+        ) {
+            let yarn = move |c: u32, w: u32| {
+                if (c * 7 + w * 3 + seed) % 5 < 2 { crate::knitmap::Yarn::Soft } else { crate::knitmap::Yarn::Firm }
+            };
+            let map = if wedge {
+                synthetic::with_yarns(synthetic::short_row_wedge(wales + 9, courses.min(4)), yarn)
+            } else {
+                synthetic::rectangle(wales, courses, yarn)
+            };
+            let (prog, v) = program(&map);
+            knitout::validate(&prog, 11).unwrap();
+            let img = DatImage::from_bytes(&write_dat(&prog, &v).unwrap()).unwrap();
+            let steps = program_steps(&decode_courses(&img).unwrap()).unwrap();
+            proptest::prop_assert_eq!(steps, knitout::steps(&prog).unwrap());
+        }
+    }
+
     #[test]
     fn missing_stopping_mark_is_reported() {
         let (prog, v) = program(&synthetic::rectangle(6, 2, synthetic::birdseye));
