@@ -15,13 +15,14 @@ pub enum Case {
     Pipeline(crate::stitch::bench::PipelineArgs),
     /// Stitch-size compensation and SJJ tiling (MST and BFS) with floats, ~800k stitches.
     Tiling(crate::tiling::bench::Args),
-    // `knitd bench serial` (serial engineer): add `Serial(crate::machine::...::bench::Args)` here.
+    /// Host response time (reqLine → cnfLine) over a pseudo-terminal against the mock machine.
+    Serial(crate::machine::brother::bench::Args),
 }
 
 pub fn run(args: Args) -> miette::Result<()> {
     match args.case {
         Case::Pipeline(a) => crate::stitch::bench::run(a),
         Case::Tiling(a) => crate::tiling::bench::run(a),
-        // Dispatch of further cases goes here, one arm each.
+        Case::Serial(a) => crate::machine::brother::bench::run(a),
     }
 }

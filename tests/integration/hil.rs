@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use knitd::knitmap::Direction;
 use knitd::machine::brother::protocol::FirmwareState;
-use knitd::machine::brother::stream_file::to_jsonl;
+
 use knitd::machine::brother::{run_job, Cursor, DriverError, KnitJob, KnitOutcome, Timeouts};
 use knitd::machine::control::{KnitEvent, LinkState, OperatorCommand};
 use knitd::machine::stream::{NeedleStream, Pass, StreamHeader, NEEDLE_STREAM_FORMAT};
@@ -467,7 +467,7 @@ knitd_test!(hil_wrong_machine_code_is_refused, |dir| {
 fn plan_dir(dir: &Path, passes: u32) -> PathBuf {
     let plan = dir.join("plan");
     std::fs::create_dir_all(&plan).unwrap();
-    std::fs::write(plan.join("needles.jsonl"), to_jsonl(&stream(passes))).unwrap();
+    std::fs::write(plan.join("needles.jsonl"), stream(passes).to_jsonl()).unwrap();
     plan
 }
 

@@ -56,13 +56,9 @@ pub enum DriverError {
     #[diagnostic(help("re-plan the job; the stream does not match the machine"))]
     InvalidStream { pass: u32, reason: String },
 
-    #[error("needle stream {path}, line {line}: {reason}")]
+    #[error("needle stream {path}: {reason}")]
     #[diagnostic(help("the plan's needles.jsonl is damaged; re-plan the job"))]
-    StreamFile {
-        path: PathBuf,
-        line: usize,
-        reason: String,
-    },
+    StreamFile { path: PathBuf, reason: String },
 
     #[error("the needle stream has no passes")]
     #[diagnostic(help("re-plan the job; an empty stream knits nothing"))]
