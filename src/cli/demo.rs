@@ -24,7 +24,7 @@ pub struct Args {
 }
 
 /// Knitting sessions the demo starts before giving up on an interrupted job.
-const MAX_KNIT_ATTEMPTS: u32 = 3;
+const MAX_KNIT_ATTEMPTS: u32 = 5;
 
 /// The demo's config: everything inside the demo folder, the API on a free loopback port.
 pub const DEMO_CONFIG: &str = r#"# knitd demo configuration (see config/knitd.toml for every option)

@@ -97,6 +97,9 @@ struct Slot {
     detail: String,
     job: Option<String>,
     commands: Option<mpsc::Sender<OperatorCommand>>,
+    /// The operator already confirmed resuming: answer the session's first confirmation
+    /// request with `confirm_resume` (a command sent before the session asks is not kept).
+    confirm_once: bool,
     task: Option<JoinHandle<()>>,
 }
 
@@ -129,6 +132,7 @@ impl MachineHub {
                         detail: String::new(),
                         job: None,
                         commands: None,
+                        confirm_once: false,
                         task: None,
                     },
                 )
@@ -178,6 +182,16 @@ impl MachineHub {
         machine: &str,
         auto_confirm: bool,
     ) -> Result<(), DaemonError> {
+        self.start_session(job_id, machine, auto_confirm, false)
+    }
+
+    fn start_session(
+        self: &Arc<Self>,
+        job_id: &str,
+        machine: &str,
+        auto_confirm: bool,
+        confirm_once: bool,
+    ) -> Result<(), DaemonError> {
         let job = self.store.job(job_id)?;
         if !job.state.can_knit() {
             return Err(DaemonError::WrongState {
@@ -225,6 +239,7 @@ impl MachineHub {
         let (job_id, machine) = (job_id.to_string(), machine.to_string());
         slot.job = Some(job_id.clone());
         slot.commands = Some(cmd_tx);
+        slot.confirm_once = confirm_once;
         slot.link = LinkState::Connecting;
         slot.detail.clear();
         slot.task = Some(tokio::spawn(hub.run_session(
@@ -271,6 +286,7 @@ impl MachineHub {
         if let Some(slot) = self.slots().get_mut(&machine) {
             slot.job = None;
             slot.commands = None;
+            slot.confirm_once = false;
             slot.task = None;
             slot.link = LinkState::Disconnected;
             slot.detail = reason.unwrap_or_default();
@@ -305,6 +321,19 @@ impl MachineHub {
                     .store
                     .transition(&job_id, &[JobState::Paused], JobState::Knitting)
                     .map(drop),
+                KnitEvent::NeedsConfirmation { .. } => {
+                    let confirm = self.slots().get_mut(&machine).and_then(|slot| {
+                        std::mem::take(&mut slot.confirm_once)
+                            .then(|| slot.commands.clone())
+                            .flatten()
+                    });
+                    if let Some(sender) = confirm {
+                        // The recorder must not wait on the session (which may be waiting for
+                        // its event queue): a full command queue means commands are pending.
+                        let _ = sender.try_send(OperatorCommand::ConfirmResume);
+                    }
+                    Ok(())
+                }
                 KnitEvent::Link { state, detail } => {
                     if let Some(slot) = self.slots().get_mut(&machine) {
                         slot.link = *state;
@@ -360,20 +389,7 @@ impl MachineHub {
                 let machine = job.machine.ok_or_else(|| DaemonError::NotRunning {
                     id: job_id.to_string(),
                 })?;
-                self.start(job_id, &machine, false)?;
-                let sender = self
-                    .slots()
-                    .get(&machine)
-                    .and_then(|s| s.commands.clone())
-                    .ok_or_else(|| DaemonError::NotRunning {
-                        id: job_id.to_string(),
-                    })?;
-                sender
-                    .send(OperatorCommand::ConfirmResume)
-                    .await
-                    .map_err(|_| DaemonError::NotRunning {
-                        id: job_id.to_string(),
-                    })
+                self.start_session(job_id, &machine, false, true)
             }
             _ => Err(DaemonError::NotRunning {
                 id: job_id.to_string(),
@@ -389,6 +405,7 @@ impl MachineHub {
             .values_mut()
             .map(|s| {
                 s.commands = None;
+                s.confirm_once = false;
                 (s.config.name.clone(), s.job.take(), s.task.take())
             })
             .collect();
@@ -431,6 +448,8 @@ mod tests {
                     .and_then(|s| s.trim().parse::<u32>().ok())
                     .map_or(0, |p| p + 1);
                 if start > 0 && !request.auto_confirm {
+                    // Like the real driver: commands sent before it asks are not kept.
+                    while commands.try_recv().is_ok() {}
                     let _ = events.send(KnitEvent::NeedsConfirmation {
                         pass: start,
                         course: Some(start),
@@ -592,30 +611,33 @@ mod tests {
             (JobState::Interrupted, Some(1))
         );
         while rx.try_recv().is_ok() {}
-        // The operator resumes: restarted on the same machine, confirmed at pass 2.
+        // The operator resumes: restarted on the same machine; the hub answers the session's
+        // confirmation request (at pass 2) for them.
         hub.command("j-1", OperatorCommand::ConfirmResume)
             .await
             .unwrap();
+        let confirmed_at = loop {
+            match rx.recv().await.unwrap() {
+                DaemonEvent::Knit {
+                    event: KnitEvent::NeedsConfirmation { pass, .. },
+                    ..
+                } => break pass,
+                _ => continue,
+            }
+        };
+        assert_eq!(confirmed_at, 2);
         for _ in 0..3 {
             hub.command("j-1", OperatorCommand::Step).await.unwrap();
         }
         wait_state(&store, "j-1", JobState::Done).await;
         let mut first_pass = None;
         while let Ok(ev) = rx.try_recv() {
-            match ev {
-                DaemonEvent::Knit {
-                    event: KnitEvent::NeedsConfirmation { pass, .. },
-                    ..
-                } => {
-                    assert_eq!(pass, 2)
-                }
-                DaemonEvent::Knit {
-                    event: KnitEvent::PassDone { pass, .. },
-                    ..
-                } => {
-                    first_pass.get_or_insert(pass);
-                }
-                _ => {}
+            if let DaemonEvent::Knit {
+                event: KnitEvent::PassDone { pass, .. },
+                ..
+            } = ev
+            {
+                first_pass.get_or_insert(pass);
             }
         }
         assert_eq!(first_pass, Some(2), "no pass knitted twice");
