@@ -37,29 +37,43 @@ impl Ord for Key {
     }
 }
 
-/// Per-vertex propagation state.
+/// Propagation state of one vertex, kept together for cache locality.
+#[derive(Debug, Clone, Copy)]
+struct Vertex {
+    dist: f64,
+    sigma: f64,
+    rho: f64,
+    phi: f64,
+    done: bool,
+}
+
+/// Per-vertex propagation state and the queue.
 struct State {
-    dist: Vec<f64>,
-    sigma: Vec<f64>,
-    rho: Vec<f64>,
-    phi: Vec<f64>,
-    done: Vec<bool>,
+    v: Vec<Vertex>,
     heap: BinaryHeap<Reverse<(Key, u32)>>,
 }
 
 impl State {
     /// Offers a path of length `sigma + rho` to `v`; keeps it if shorter.
     fn offer(&mut self, v: u32, sigma: f64, rho: f64, phi: f64) {
-        let i = v as usize;
-        let d = sigma + rho;
-        // The margin keeps rounding noise from re-queueing a vertex for nothing.
-        if !self.done[i] && d < self.dist[i] - 1e-12 * d.abs().max(1.0) {
-            self.dist[i] = d;
-            self.sigma[i] = sigma;
-            self.rho[i] = rho;
-            self.phi[i] = phi;
+        if self.improves(v, sigma + rho) {
+            let (i, d) = (v as usize, sigma + rho);
+            self.v[i] = Vertex {
+                dist: d,
+                sigma,
+                rho,
+                phi,
+                done: false,
+            };
             self.heap.push(Reverse((Key(d), v)));
         }
+    }
+
+    /// Whether a path of length `d` would improve unsettled vertex `v`. The margin keeps
+    /// rounding noise from re-queueing a vertex for nothing.
+    fn improves(&self, v: u32, d: f64) -> bool {
+        let i = v as usize;
+        !self.v[i].done && d < self.v[i].dist - 1e-12 * d.abs().max(1.0)
     }
 }
 
@@ -71,9 +85,9 @@ fn local(tri: &[u32; 3], v: u32) -> usize {
 /// Fan angle at corner (f, k) of the spoke towards `towards` (one of the corner's two spokes).
 fn spoke_angle(mesh: &TriMesh, fans: &Fans, f: usize, k: usize, towards: u32) -> f64 {
     if mesh.triangles[f][(k + 1) % 3] == towards {
-        fans.start[f][k]
+        fans.corners[f][k].start
     } else {
-        fans.start[f][k] + fans.angle[f][k]
+        fans.corners[f][k].start + fans.corners[f][k].angle
     }
 }
 
@@ -84,7 +98,7 @@ fn direction_angle(mesh: &TriMesh, fans: &Fans, f: usize, k: usize, q: &Vector3<
     let p = mesh.positions[tri[k] as usize];
     let first = mesh.positions[tri[(k + 1) % 3] as usize] - p;
     let beta = first.cross(q).norm().atan2(first.dot(q));
-    fans.start[f][k] + beta.clamp(0.0, fans.angle[f][k])
+    fans.corners[f][k].start + beta.clamp(0.0, fans.corners[f][k].angle)
 }
 
 /// Distance from `p` to segment `a`–`b` and the nearest point.
@@ -109,21 +123,26 @@ pub fn propagate(
 ) -> Vec<f64> {
     let n = mesh.vertex_count();
     let mut s = State {
-        dist: vec![f64::INFINITY; n],
-        sigma: vec![0.0; n],
-        rho: vec![0.0; n],
-        phi: vec![0.0; n],
-        done: vec![false; n],
+        v: vec![
+            Vertex {
+                dist: f64::INFINITY,
+                sigma: 0.0,
+                rho: 0.0,
+                phi: 0.0,
+                done: false,
+            };
+            n
+        ],
         heap: BinaryHeap::new(),
     };
     seed(mesh, adjacency, fans, source, &mut s);
 
     while let Some(Reverse((Key(d), a))) = s.heap.pop() {
         let ai = a as usize;
-        if s.done[ai] || d > s.dist[ai] {
+        if s.v[ai].done || d > s.v[ai].dist {
             continue; // stale heap entry
         }
-        s.done[ai] = true;
+        s.v[ai].done = true;
         for &f in adjacency.vertex_faces(a) {
             let f = f as usize;
             let tri = mesh.triangles[f];
@@ -131,14 +150,14 @@ pub fn propagate(
             for step in 1..3 {
                 let kx = (ka + step) % 3;
                 let (x, y) = (tri[kx], tri[(ka + 3 - step) % 3]);
-                if s.done[x as usize] {
+                if s.v[x as usize].done {
                     continue;
                 }
                 relax_through_face(mesh, fans, &mut s, f, ka, kx, a, x, y);
             }
         }
     }
-    s.dist
+    s.v.iter().map(|v| v.dist).collect()
 }
 
 /// Offers settled vertex `a`'s paths to vertex `x` of face `f`: straight from `a`'s virtual
@@ -163,22 +182,27 @@ fn relax_through_face(
     let phi_x_to_a = spoke_angle(mesh, fans, f, kx, a);
 
     // Bent at a: a is a pseudo-source for x.
-    s.offer(x, s.dist[ai], ax, phi_x_to_a);
+    let from = s.v[ai];
+    s.offer(x, from.dist, ax, phi_x_to_a);
 
-    let rho = s.rho[ai];
+    let rho = from.rho;
     if rho <= 0.0 {
         return; // a is itself the source point: the bent path above is the straight one
+    }
+    // |S − x| ≥ |ρ − |ax|| (triangle inequality): skip the unfolding when even that loses.
+    if !s.improves(x, from.sigma + (rho - ax).abs()) {
+        return;
     }
     // Unfold a's source into this face: its angle δ from spoke a→y, turning away from x.
     let phi_ay = spoke_angle(mesh, fans, f, ka, y);
     let away_is_clockwise = mesh.triangles[f][(ka + 1) % 3] == y;
     let mut delta = if away_is_clockwise {
-        phi_ay - s.phi[ai]
+        phi_ay - from.phi
     } else {
-        s.phi[ai] - phi_ay
+        from.phi - phi_ay
     };
-    if !fans.boundary[ai] {
-        delta = delta.rem_euclid(fans.total[ai]);
+    if !fans.vertices[ai].boundary {
+        delta = delta.rem_euclid(fans.vertices[ai].total);
     }
     if !(-1e-9..=PI).contains(&delta) {
         return;
@@ -203,22 +227,25 @@ fn relax_through_face(
     }
     let to_src = src - x2;
     let rho_x = to_src.norm();
+    if !s.improves(x, from.sigma + rho_x) {
+        return; // most candidates lose: skip the direction's atan2
+    }
     // Direction from x to the source within x's corner, measured from spoke x→a.
     let to_a = -x2;
     let beta = (to_a.x * to_src.y - to_a.y * to_src.x)
         .abs()
         .atan2(to_a.dot(&to_src))
-        .clamp(0.0, fans.angle[f][kx]);
+        .clamp(0.0, fans.corners[f][kx].angle);
     let phi_x = if mesh.triangles[f][(kx + 1) % 3] == a {
-        fans.start[f][kx] + beta
+        fans.corners[f][kx].start + beta
     } else {
-        fans.start[f][kx] + fans.angle[f][kx] - beta
+        fans.corners[f][kx].start + fans.corners[f][kx].angle - beta
     };
-    s.offer(x, s.sigma[ai], rho_x, phi_x);
+    s.offer(x, from.sigma, rho_x, phi_x);
 }
 
 /// Puts the source into the queue: source vertices at zero, and for every face touching a
-/// source edge, edge point or plane crossing, its corners at their exact in-face distance.
+/// source edge, edge point or in-face segment, its corners at their exact in-face distance.
 fn seed(
     mesh: &TriMesh,
     adjacency: &Adjacency,
@@ -265,35 +292,22 @@ fn seed(
             }
         }
     }
-    if source.plane.is_some() {
-        for f in 0..mesh.triangle_count() {
-            let tri = mesh.triangles[f];
-            let p = tri.map(|v| mesh.positions[v as usize]);
-            let side = p.map(|q| source.side(&q));
-            // Points of the face on the plane: zero corners and sign-changing edges.
-            let mut on_plane: Vec<Vector3<f64>> = Vec::with_capacity(3);
-            for k in 0..3 {
-                let (s0, s1) = (side[k], side[(k + 1) % 3]);
-                if s0 == 0.0 {
-                    on_plane.push(p[k]);
-                } else if s1 != 0.0 && (s0 < 0.0) != (s1 < 0.0) {
-                    let t = s0 / (s0 - s1);
-                    on_plane.push(p[k] + (p[(k + 1) % 3] - p[k]) * t);
-                }
-            }
-            match on_plane.len() {
-                0 => {}
-                1 => segment_in_face(f, on_plane[0], on_plane[0], s),
-                _ => segment_in_face(f, on_plane[0], on_plane[1], s),
-            }
-        }
+    for &(f, [b0, b1]) in &source.face_segments {
+        let tri = mesh.triangles[f as usize];
+        let at = |b: [f64; 3]| {
+            tri.iter().zip(b).fold(Vector3::zeros(), |acc, (&v, w)| {
+                acc + mesh.positions[v as usize] * w
+            })
+        };
+        segment_in_face(f as usize, at(b0), at(b1), s);
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::super::FieldError;
     use super::super::{compute_distance, FieldSource};
-    use crate::mesh::shapes::{Hemisphere, Sheet};
+    use crate::mesh::shapes::{Hemisphere, Sheet, Sleeve};
     use crate::mesh::TriMesh;
     use nalgebra::Vector3;
 
@@ -389,6 +403,121 @@ mod tests {
         let field = compute_distance(&mesh, &source).expect("field");
         assert!(field.signed);
         let (_, max) = errors(&mesh, &field.distance, |x| x.x - 41.0);
+        assert!(max < 1e-9, "max {max}");
+    }
+
+    #[test]
+    fn exact_on_an_unrolled_cylinder() {
+        let mesh = Sleeve {
+            length_mm: 120.0,
+            radius_start_mm: 50.0,
+            radius_end_mm: 50.0,
+            edge_mm: 4.0,
+        }
+        .build()
+        .expect("valid");
+        // The boundary point at angle π on the z = 0 rim; the seam (angle 0 = 2π) is cut, so
+        // the surface unrolls to a rectangle and distances are straight lines in it.
+        let field = compute_distance(&mesh, &FieldSource::Point(Vector3::new(-50.0, 0.0, 0.0)))
+            .expect("field");
+        let nu = mesh.positions.iter().take_while(|p| p.z == 0.0).count() - 1;
+        // Unroll the ring polygon: column c sits (c − nu/2) chords from the source.
+        let chord = 2.0 * 50.0 * (std::f64::consts::PI / nu as f64).sin();
+        for (v, p) in mesh.positions.iter().enumerate() {
+            let u = ((v % (nu + 1)) as f64 - 0.5 * nu as f64) * chord;
+            let exact = (u * u + p.z * p.z).sqrt();
+            assert!(
+                (field.distance[v] - exact).abs() < 1e-7,
+                "vertex {v}: {} vs {exact}",
+                field.distance[v]
+            );
+        }
+    }
+
+    #[test]
+    fn vertex_chain_on_the_boundary() {
+        let mesh = Sheet {
+            width_mm: 30.0,
+            height_mm: 20.0,
+            edge_mm: 2.0,
+        }
+        .build()
+        .expect("valid");
+        // The bottom edge y = 0: vertices 0..=15.
+        let chain: Vec<u32> = (0..=15).collect();
+        let field = compute_distance(&mesh, &FieldSource::Vertices(chain)).expect("field");
+        let (_, max) = errors(&mesh, &field.distance, |x| x.y);
+        assert!(max < 1e-9, "max {max}");
+        assert!(matches!(
+            compute_distance(&mesh, &FieldSource::Vertices(vec![0, 2])),
+            Err(FieldError::SourceChainBroken { a: 0, b: 2, .. })
+        ));
+        assert!(matches!(
+            compute_distance(&mesh, &FieldSource::Vertices(vec![0, 9999])),
+            Err(FieldError::SourceVertexOutOfRange {
+                index: 9999,
+                position: 1,
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn unreachable_parts_and_missing_sources_are_errors() {
+        let sheet = Sheet {
+            width_mm: 10.0,
+            height_mm: 10.0,
+            edge_mm: 5.0,
+        }
+        .build()
+        .expect("valid");
+        let mut two = sheet.clone();
+        let offset = two.vertex_count() as u32;
+        two.positions.extend(
+            sheet
+                .positions
+                .iter()
+                .map(|p| p + Vector3::new(100.0, 0.0, 0.0)),
+        );
+        two.triangles
+            .extend(sheet.triangles.iter().map(|t| t.map(|v| v + offset)));
+        assert!(matches!(
+            compute_distance(&two, &FieldSource::Vertices(vec![0])),
+            Err(FieldError::Unreachable { count: 9, first: 9 })
+        ));
+        let away = FieldSource::Plane {
+            point: Vector3::new(0.0, 0.0, 5.0),
+            normal: Vector3::z(),
+        };
+        assert!(matches!(
+            compute_distance(&sheet, &away),
+            Err(FieldError::SourceNotOnSurface { .. })
+        ));
+    }
+
+    #[test]
+    fn plane_crossing_follows_a_deformed_copy() {
+        let mesh = Sheet {
+            width_mm: 100.0,
+            height_mm: 60.0,
+            edge_mm: 3.0,
+        }
+        .build()
+        .expect("valid");
+        let source = FieldSource::Plane {
+            point: Vector3::new(41.0, 0.0, 0.0),
+            normal: Vector3::x(),
+        };
+        let resolved = compute_distance(&mesh, &source).expect("field").source;
+        // Stretch x by 2: the source curve is carried along (x = 82), not re-cut at x = 41.
+        let mut stretched = mesh.clone();
+        for p in &mut stretched.positions {
+            p.x *= 2.0;
+        }
+        let adjacency = crate::mesh::Adjacency::new(&stretched).expect("manifold");
+        let field =
+            super::super::distance_from(&stretched, &adjacency, resolved, false).expect("field");
+        let (_, max) = errors(&stretched, &field.distance, |x| (x.x - 82.0).abs());
         assert!(max < 1e-9, "max {max}");
     }
 }

@@ -84,6 +84,19 @@ pub struct StitchParams {
     /// strip) / `diffusion_length_mm`. Default: one stitch width, so the repulsion is felt
     /// within about two stitches (w·e^(−4) ≈ 1.8·s_w at D = 2).
     pub diffusion_length_mm: f64,
+    /// How the shortest path through Γ is found.
+    pub solver: PathSolver,
+}
+
+/// Shortest-path solver for the graph Γ of one strip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum PathSolver {
+    /// Relax Γ's layers in order (Γ is a layered DAG); the default, faster.
+    #[default]
+    Layered,
+    /// petgraph's Dijkstra on the same graph (same costs; kept for comparison).
+    Petgraph,
 }
 
 impl StitchParams {
@@ -94,6 +107,7 @@ impl StitchParams {
             stitch_height_mm,
             apex_diffusion: true,
             diffusion_length_mm: stitch_width_mm,
+            solver: PathSolver::Layered,
         }
     }
 
@@ -229,12 +243,18 @@ impl StitchMeshBuild {
 
     /// The face's corners as (curve, sample) pairs, counter-clockwise seen from the normal side.
     pub fn face_corners(&self, f: &Face) -> Vec<(u32, u32)> {
+        let (corners, n) = self.face_corner_array(f);
+        corners[..n].to_vec()
+    }
+
+    /// [`StitchMeshBuild::face_corners`] without allocating: the corners and their count.
+    pub fn face_corner_array(&self, f: &Face) -> ([(u32, u32); 4], usize) {
         let s = &self.strips[f.strip as usize];
         let (ca, cb) = (s.lower, s.upper);
         match f.shape {
-            FaceShape::Quad => vec![(ca, f.a), (cb, f.b), (cb, f.b + 1), (ca, f.a + 1)],
-            FaceShape::TriangleOnA => vec![(ca, f.a), (cb, f.b), (ca, f.a + 1)],
-            FaceShape::TriangleOnB => vec![(ca, f.a), (cb, f.b), (cb, f.b + 1)],
+            FaceShape::Quad => ([(ca, f.a), (cb, f.b), (cb, f.b + 1), (ca, f.a + 1)], 4),
+            FaceShape::TriangleOnA => ([(ca, f.a), (cb, f.b), (ca, f.a + 1), (0, 0)], 3),
+            FaceShape::TriangleOnB => ([(ca, f.a), (cb, f.b), (cb, f.b + 1), (0, 0)], 3),
         }
     }
 
