@@ -939,7 +939,6 @@ mod full {
     use nix::sys::signal::Signal;
 
     #[test]
-    #[ignore = "flaky until the mock machine's stall after reqInit is fixed (it sometimes stays in Init and never reports the carriage)"]
     fn demo_runs_end_to_end() {
         let test_dir = crate::util::TestDir::new("demo_runs_end_to_end");
         let dir = test_dir.path();
@@ -962,7 +961,6 @@ mod full {
     }
 
     #[test]
-    #[ignore = "flaky until the mock machine's stall after reqInit is fixed (it sometimes stays in Init and never reports the carriage)"]
     fn kill_9_while_planning_and_while_knitting_real_pipeline() {
         let test_dir = crate::util::TestDir::new("kill_9_real_pipeline");
         let dir = test_dir.path();
@@ -1046,7 +1044,6 @@ mod full {
     }
 
     #[test]
-    #[ignore = "flaky until the mock machine's stall after reqInit is fixed (it sometimes stays in Init and never reports the carriage)"]
     fn real_malformed_designs_fail_while_a_good_job_knits() {
         let test_dir = crate::util::TestDir::new("real_malformed_designs");
         let dir = test_dir.path();
