@@ -126,3 +126,50 @@ fn alternate(i: u32) -> Direction {
         Direction::Left
     }
 }
+
+/// A KH868 needle stream of `passes` alternating passes (the first going right) over needles
+/// `working`, course `course_of(pass)`, needle `n` selected on pass `p` when `selected(n, p)`:
+/// for driver tests, benchmarks and the mock.
+pub fn needle_stream(
+    passes: u32,
+    working: [u16; 2],
+    course_of: impl Fn(u32) -> Option<u32>,
+    selected: impl Fn(u16, u32) -> bool,
+) -> crate::machine::stream::NeedleStream {
+    use crate::machine::stream::{NeedleStream, Pass, StreamHeader, NEEDLE_STREAM_FORMAT};
+    let [lo, hi] = working;
+    let passes = (0..passes)
+        .map(|p| {
+            let mut bytes = [0u8; 25];
+            for n in lo..=hi.min(199) {
+                if selected(n, p) {
+                    bytes[usize::from(n / 8)] |= 1 << (n % 8);
+                }
+            }
+            Pass {
+                pass: p,
+                course: course_of(p),
+                direction: if p % 2 == 0 {
+                    Direction::Right
+                } else {
+                    Direction::Left
+                },
+                working,
+                hold: vec![],
+                selection: bytes.iter().map(|b| format!("{b:02x}")).collect(),
+                feeder_a: Yarn::Firm.name().into(),
+                feeder_b: Yarn::Soft.name().into(),
+                notes: vec![],
+            }
+        })
+        .collect();
+    NeedleStream {
+        header: StreamHeader {
+            format: NEEDLE_STREAM_FORMAT.into(),
+            machine: "kh868".into(),
+            needle_count: 200,
+            wale0_needle: lo,
+        },
+        passes,
+    }
+}

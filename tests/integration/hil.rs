@@ -9,7 +9,7 @@ use knitd::machine::brother::protocol::FirmwareState;
 
 use knitd::machine::brother::{run_job, Cursor, DriverError, KnitJob, KnitOutcome, Timeouts};
 use knitd::machine::control::{KnitEvent, LinkState, OperatorCommand};
-use knitd::machine::stream::{NeedleStream, Pass, StreamHeader, NEEDLE_STREAM_FORMAT};
+use knitd::machine::stream::{NeedleStream, Pass};
 use knitd::mock::{FaultKind, FaultPlan, MockConfig, MockMachine, MockStatus, PassRecord};
 use tokio::sync::{broadcast, mpsc};
 
@@ -23,41 +23,10 @@ const TEST_SPEED: f64 = 100_000.0;
 
 /// `passes` alternating passes over LO..=HI, one course per pass, each with its own pattern.
 fn stream(passes: u32) -> NeedleStream {
-    let passes = (0..passes)
-        .map(|p| {
-            let mut bytes = [0u8; 25];
-            for n in LO..=HI {
-                // A pattern that differs from pass to pass (and from 256 passes before).
-                if (u32::from(n) * 13 + p * 7 + p / 256) % 11 < 4 {
-                    bytes[usize::from(n / 8)] |= 1 << (n % 8);
-                }
-            }
-            Pass {
-                pass: p,
-                course: Some(p),
-                direction: if p % 2 == 0 {
-                    Direction::Right
-                } else {
-                    Direction::Left
-                },
-                working: [LO, HI],
-                hold: vec![],
-                selection: bytes.iter().map(|b| format!("{b:02x}")).collect(),
-                feeder_a: "firm".into(),
-                feeder_b: "soft".into(),
-                notes: vec![],
-            }
-        })
-        .collect();
-    NeedleStream {
-        header: StreamHeader {
-            format: NEEDLE_STREAM_FORMAT.into(),
-            machine: "kh868".into(),
-            needle_count: 200,
-            wale0_needle: LO,
-        },
-        passes,
-    }
+    // A pattern that differs from pass to pass (and from 256 passes before).
+    knitd::machine::synthetic::needle_stream(passes, [LO, HI], Some, |n, p| {
+        (u32::from(n) * 13 + p * 7 + p / 256) % 11 < 4
+    })
 }
 
 fn selected(pass: &Pass) -> Vec<u16> {

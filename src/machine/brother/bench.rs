@@ -8,8 +8,7 @@ use miette::IntoDiagnostic;
 use tokio::sync::{broadcast, mpsc};
 
 use super::session::{run_job, KnitJob, KnitOutcome, Timeouts};
-use crate::knitmap::Direction;
-use crate::machine::stream::{NeedleStream, Pass, StreamHeader, NEEDLE_STREAM_FORMAT};
+use crate::machine::stream::NeedleStream;
 use crate::mock::{FaultPlan, MockConfig, MockMachine};
 
 /// Options of `knitd bench serial`.
@@ -25,40 +24,9 @@ pub struct Args {
 
 /// A job over the whole 200-needle bed with a different pattern on every pass.
 fn synthetic_job(passes: u32) -> NeedleStream {
-    let passes = (0..passes)
-        .map(|p| {
-            let mut bytes = [0u8; 25];
-            for n in 0..200u32 {
-                if (n * 7 + p * 5) % 9 < 4 {
-                    bytes[(n / 8) as usize] |= 1 << (n % 8);
-                }
-            }
-            Pass {
-                pass: p,
-                course: Some(p),
-                direction: if p % 2 == 0 {
-                    Direction::Right
-                } else {
-                    Direction::Left
-                },
-                working: [0, 199],
-                hold: vec![],
-                selection: bytes.iter().map(|b| format!("{b:02x}")).collect(),
-                feeder_a: "firm".into(),
-                feeder_b: "soft".into(),
-                notes: vec![],
-            }
-        })
-        .collect();
-    NeedleStream {
-        header: StreamHeader {
-            format: NEEDLE_STREAM_FORMAT.into(),
-            machine: "kh868".into(),
-            needle_count: 200,
-            wale0_needle: 0,
-        },
-        passes,
-    }
+    crate::machine::synthetic::needle_stream(passes, [0, 199], Some, |n, p| {
+        (u32::from(n) * 7 + p * 5) % 9 < 4
+    })
 }
 
 fn percentile(sorted: &[Duration], q: f64) -> Duration {

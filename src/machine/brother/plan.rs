@@ -148,8 +148,6 @@ pub fn needle_name(index: u16, count: u16) -> String {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::knitmap::Direction;
-    use crate::machine::stream::StreamHeader;
 
     /// A synthetic stream: `passes` alternating passes over needles `lo..=hi`, with a pattern
     /// that differs per pass, courses `[None, 0, 1, 1, 2, ...]` shaped by `course_of`.
@@ -159,40 +157,9 @@ pub(crate) mod tests {
         hi: u16,
         course_of: impl Fn(u32) -> Option<u32>,
     ) -> NeedleStream {
-        let passes = (0..passes)
-            .map(|p| {
-                let mut bytes = [0u8; 25];
-                for n in lo..=hi {
-                    if (u32::from(n) * 7 + p * 3) % 5 < 2 {
-                        bytes[usize::from(n / 8)] |= 1 << (n % 8);
-                    }
-                }
-                Pass {
-                    pass: p,
-                    course: course_of(p),
-                    direction: if p % 2 == 0 {
-                        Direction::Right
-                    } else {
-                        Direction::Left
-                    },
-                    working: [lo, hi],
-                    hold: vec![],
-                    selection: bytes.iter().map(|b| format!("{b:02x}")).collect(),
-                    feeder_a: "firm".into(),
-                    feeder_b: "soft".into(),
-                    notes: vec![],
-                }
-            })
-            .collect();
-        NeedleStream {
-            header: StreamHeader {
-                format: crate::machine::stream::NEEDLE_STREAM_FORMAT.into(),
-                machine: "kh868".into(),
-                needle_count: 200,
-                wale0_needle: lo,
-            },
-            passes,
-        }
+        crate::machine::synthetic::needle_stream(passes, [lo, hi], course_of, |n, p| {
+            (u32::from(n) * 7 + p * 3) % 5 < 2
+        })
     }
 
     #[test]
