@@ -452,7 +452,7 @@ pub fn plan(
         compensate: design.compensation,
         tiling: TilingOptions {
             seams: design.tiling.seams,
-            collect_seam_edges: false,
+            collect_seam_edges: design.tiling.show_seams,
         },
         break_long_floats: design.tiling.break_long_floats,
         ..SurfaceParams::new(k.stitch_width_mm, k.stitch_height_mm, max_float)
@@ -567,7 +567,11 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
         },
         OutputFile {
             name: "knitting_map.png".into(),
-            bytes: render::knitting_map_png(&plan.surface.map, &RenderOptions::default())?,
+            bytes: render::knitting_map_png_with_seams(
+                &plan.surface.map,
+                &RenderOptions::default(),
+                &plan.surface.report.tiling.seam_edges,
+            )?,
         },
         OutputFile {
             name: "report.json".into(),

@@ -54,6 +54,9 @@ pub struct TilingSettings {
     /// Tie the floating yarn in at the middle of every float longer than the machine allows.
     #[serde(default)]
     pub break_long_floats: bool,
+    /// Draw the tiling's seams on `knitting_map.png` (and list the seam edges in `report.json`).
+    #[serde(default)]
+    pub show_seams: bool,
 }
 
 /// `[knitting]` of `design.toml`.

@@ -93,6 +93,18 @@ fn quad_colour(region: u32, yarn: Yarn) -> Rgb<u8> {
 
 /// The knitting map as PNG bytes.
 pub fn knitting_map_png(map: &KnittingMap, opts: &RenderOptions) -> Result<Vec<u8>, RenderError> {
+    knitting_map_png_with_seams(map, opts, &[])
+}
+
+/// The knitting map as PNG bytes, with the tiling's seams: each seam edge (a pair of stitch-mesh
+/// vertices, see `TilingReport::seam_edges`) is drawn as a black line on the side of both
+/// stitches it separates (left/right within a course, bottom/top between courses). Seams show
+/// only with cells of 3 px or more.
+pub fn knitting_map_png_with_seams(
+    map: &KnittingMap,
+    opts: &RenderOptions,
+    seam_edges: &[[u32; 2]],
+) -> Result<Vec<u8>, RenderError> {
     let (w, h) = (map.wales, map.courses);
     if w == 0 || h == 0 || map.stitches.is_empty() {
         return Err(RenderError::Empty {
@@ -149,6 +161,9 @@ pub fn knitting_map_png(map: &KnittingMap, opts: &RenderOptions) -> Result<Vec<u
             }
         }
     }
+    if cell >= 3 && !seam_edges.is_empty() {
+        draw_seams(&mut img, map, &row, cell, seam_edges);
+    }
     let mut out = Vec::new();
     image::codecs::png::PngEncoder::new(&mut out)
         .write_image(
@@ -159,6 +174,71 @@ pub fn knitting_map_png(map: &KnittingMap, opts: &RenderOptions) -> Result<Vec<u
         )
         .map_err(|e| RenderError::Encode(e.to_string()))?;
     Ok(out)
+}
+
+const SEAM: Rgb<u8> = Rgb([0, 0, 0]);
+
+/// Marks every seam edge on the two stitch cells it separates.
+fn draw_seams(
+    img: &mut RgbImage,
+    map: &KnittingMap,
+    row: &[u32],
+    cell: u32,
+    seam_edges: &[[u32; 2]],
+) {
+    let key = |a: u32, b: u32| if a < b { [a, b] } else { [b, a] };
+    let mut wanted: std::collections::HashMap<[u32; 2], Vec<usize>> = seam_edges
+        .iter()
+        .map(|&[a, b]| (key(a, b), Vec::new()))
+        .collect();
+    for (i, s) in map.stitches.iter().enumerate() {
+        let n = s.vertices.len();
+        for k in 0..n {
+            if let Some(list) = wanted.get_mut(&key(s.vertices[k], s.vertices[(k + 1) % n])) {
+                list.push(i);
+            }
+        }
+    }
+    // Sorted so the picture does not depend on hash order (it would not anyway: every pixel
+    // drawn is the same colour).
+    let mut pairs: Vec<_> = wanted.into_values().filter(|l| l.len() == 2).collect();
+    pairs.sort_unstable();
+    let cell_of = |i: usize| {
+        let s = &map.stitches[i];
+        row.get(s.course as usize)
+            .map(|&y| (s.wale * cell, y * cell))
+    };
+    for pair in pairs {
+        let (a, b) = (&map.stitches[pair[0]], &map.stitches[pair[1]]);
+        for (me, other) in [(pair[0], b), (pair[1], a)] {
+            let Some((x0, y0)) = cell_of(me) else {
+                continue;
+            };
+            let s = &map.stitches[me];
+            let (w, h) = (img.width(), img.height());
+            let mut put = |x: u32, y: u32| {
+                if x < w && y < h {
+                    img.put_pixel(x, y, SEAM);
+                }
+            };
+            if other.course == s.course {
+                let x = if other.wale > s.wale {
+                    x0 + cell - 1
+                } else {
+                    x0
+                };
+                (0..cell).for_each(|d| put(x, y0 + d));
+            } else {
+                let other_row = row.get(other.course as usize).copied().unwrap_or(0);
+                let y = if other_row * cell < y0 {
+                    y0
+                } else {
+                    y0 + cell - 1
+                };
+                (0..cell).for_each(|d| put(x0 + d, y));
+            }
+        }
+    }
 }
 
 #[cfg(test)]

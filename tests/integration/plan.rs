@@ -9,7 +9,7 @@ const EXAMPLES: [&str; 4] = ["default", "triple-peak", "sleeve", "sheet"];
 
 fn plan(example: &str, out: &Path) {
     let design = repo_root().join("examples").join(example);
-    let status = knitd()
+    let run = knitd()
         .args([
             "plan",
             design.to_str().unwrap(),
@@ -17,9 +17,13 @@ fn plan(example: &str, out: &Path) {
             out.to_str().unwrap(),
             "--quiet",
         ])
-        .status()
+        .output()
         .unwrap();
-    assert!(status.success(), "knitd plan {example} failed");
+    assert!(
+        run.status.success(),
+        "knitd plan {example} failed: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
 }
 
 /// `report.json` without its `timings`, the one part allowed to differ between runs.
@@ -99,4 +103,47 @@ knitd_test!(default_design_makes_every_machine_program, |dir| {
     // The soft crown of the default design shows up as soft-yarn stitches.
     let report = report_without_timings(dir);
     assert!(report["tiling"]["soft_stitches"].as_u64().unwrap() > 0);
+});
+
+/// The black pixels of a PNG (only seams are drawn pure black).
+fn black_pixels(png: &Path) -> usize {
+    let img = image::open(png).unwrap().to_rgb8();
+    img.pixels().filter(|p| p.0 == [0, 0, 0]).count()
+}
+
+knitd_test!(seams_are_drawn_only_when_asked, |dir| {
+    let toml = fs::read_to_string(repo_root().join("examples/default/design.toml")).unwrap();
+    let bundle = dir.join("bundle");
+    fs::create_dir(&bundle).unwrap();
+    fs::write(
+        bundle.join("design.toml"),
+        format!("{toml}\n[tiling]\nshow_seams = true\n"),
+    )
+    .unwrap();
+    let run = knitd()
+        .args([
+            "plan",
+            bundle.to_str().unwrap(),
+            "--out",
+            dir.join("with").to_str().unwrap(),
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    plan("default", &dir.join("without"));
+    let report = report_without_timings(&dir.join("with"));
+    let edges = report["tiling"]["seam_edges"]
+        .as_array()
+        .map_or(0, |a| a.len());
+    assert_eq!(
+        edges as u64,
+        report["tiling"]["seam_mst"]["edges"].as_u64().unwrap()
+    );
+    assert!(black_pixels(&dir.join("with/knitting_map.png")) > edges);
+    assert_eq!(black_pixels(&dir.join("without/knitting_map.png")), 0);
 });
