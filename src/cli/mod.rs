@@ -40,8 +40,33 @@ pub enum Command {
     Bench(bench::Args),
 }
 
+/// How log lines are written (to stderr, so stdout stays clean for `--json` output and paths).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogStyle {
+    Text,
+    Json,
+}
+
+/// Installs the process-wide logger once; `RUST_LOG` sets the verbosity (default: info).
+/// `knitd serve` calls it after reading its config, every other command before it starts.
+pub fn init_logging(style: LogStyle) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    // A second call (tests driving several commands in one process) keeps the first logger.
+    let _ = match style {
+        LogStyle::Text => builder.try_init(),
+        LogStyle::Json => builder.json().try_init(),
+    };
+}
+
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> miette::Result<()> {
+    if !matches!(cli.command, Command::Serve(_)) {
+        init_logging(LogStyle::Text);
+    }
     match cli.command {
         Command::Plan(args) => plan::run(args),
         Command::Shape(args) => shape::run(args),
