@@ -8,7 +8,11 @@ use crate::util::{knitd, repo_root};
 const EXAMPLES: [&str; 4] = ["default", "triple-peak", "sleeve", "sheet"];
 
 fn plan(example: &str, out: &Path) {
-    let design = repo_root().join("examples").join(example);
+    plan_design(&repo_root().join("examples").join(example), out);
+}
+
+/// `knitd plan <design> --out <out>`, which must succeed.
+fn plan_design(design: &Path, out: &Path) {
     let run = knitd()
         .args([
             "plan",
@@ -21,7 +25,8 @@ fn plan(example: &str, out: &Path) {
         .unwrap();
     assert!(
         run.status.success(),
-        "knitd plan {example} failed: {}",
+        "knitd plan {} failed: {}",
+        design.display(),
         String::from_utf8_lossy(&run.stderr)
     );
 }
@@ -120,21 +125,7 @@ knitd_test!(seams_are_drawn_only_when_asked, |dir| {
         format!("{toml}\n[tiling]\nshow_seams = true\n"),
     )
     .unwrap();
-    let run = knitd()
-        .args([
-            "plan",
-            bundle.to_str().unwrap(),
-            "--out",
-            dir.join("with").to_str().unwrap(),
-            "--quiet",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    plan_design(&bundle, &dir.join("with"));
     plan("default", &dir.join("without"));
     let report = report_without_timings(&dir.join("with"));
     let edges = report["tiling"]["seam_edges"]
