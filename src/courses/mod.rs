@@ -138,6 +138,28 @@ impl MapStatistics {
     }
 }
 
+/// Records `face` on one side of a curve segment; a second face there means two strips overlap.
+fn claim(
+    side_table: &mut [u32],
+    slot: usize,
+    face: u32,
+    curve: u32,
+    segment: u32,
+    side: &'static str,
+) -> Result<(), CourseError> {
+    if side_table[slot] != NONE {
+        return Err(CourseError::OverlappingStrips {
+            curve,
+            segment,
+            side,
+            first: side_table[slot],
+            second: face,
+        });
+    }
+    side_table[slot] = face;
+    Ok(())
+}
+
 /// Per-curve segment tables: which face lies on each segment, above and below the curve.
 pub(crate) struct SegmentTables {
     offsets: Vec<u32>,
@@ -165,29 +187,11 @@ impl SegmentTables {
             let strip = &build.strips[f.strip as usize];
             if let Some(s) = f.segment_on_a() {
                 let slot = (t.offsets[strip.lower as usize] + s) as usize;
-                if t.above[slot] != NONE {
-                    return Err(CourseError::OverlappingStrips {
-                        curve: strip.lower,
-                        segment: s,
-                        side: "upper",
-                        first: t.above[slot],
-                        second: fi as u32,
-                    });
-                }
-                t.above[slot] = fi as u32;
+                claim(&mut t.above, slot, fi as u32, strip.lower, s, "upper")?;
             }
             if let Some(s) = f.segment_on_b() {
                 let slot = (t.offsets[strip.upper as usize] + s) as usize;
-                if t.below[slot] != NONE {
-                    return Err(CourseError::OverlappingStrips {
-                        curve: strip.upper,
-                        segment: s,
-                        side: "lower",
-                        first: t.below[slot],
-                        second: fi as u32,
-                    });
-                }
-                t.below[slot] = fi as u32;
+                claim(&mut t.below, slot, fi as u32, strip.upper, s, "lower")?;
             }
         }
         Ok(t)
