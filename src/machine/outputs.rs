@@ -105,7 +105,7 @@ pub fn render_targets(
         }
         match target.as_str() {
             TARGET_KNITOUT | TARGET_SHIMA_DAT => {
-                let (program, vbed) = match &knitout_program {
+                let program = match &knitout_program {
                     Some(p) => p,
                     None => knitout_program.insert(vbed_program(map, vbed, catalog, target)?),
                 };
@@ -117,7 +117,7 @@ pub fn render_targets(
                 } else {
                     files.push(OutputFile {
                         name: "program.dat".to_string(),
-                        bytes: shima::write_dat(program, vbed)?,
+                        bytes: shima::write_dat(program)?,
                     });
                 }
             }
@@ -165,13 +165,7 @@ fn vbed_program(
     vbed: &str,
     catalog: &MachineCatalog,
     target: &str,
-) -> Result<
-    (
-        knitout::KnitoutProgram,
-        crate::machine::profile::VBedSettings,
-    ),
-    OutputError,
-> {
+) -> Result<knitout::KnitoutProgram, OutputError> {
     let entry = catalog.entry(vbed).map_err(|source| OutputError::Profile {
         target: target.to_string(),
         source,
@@ -182,8 +176,7 @@ fn vbed_program(
         .ok_or_else(|| KnitoutError::NoVBedSettings {
             machine: entry.profile.name.clone(),
         })?;
-    let program = knitout::from_map(map, &entry.profile, &vbed)?;
-    Ok((program, vbed))
+    Ok(knitout::from_map(map, &entry.profile, &vbed)?)
 }
 
 /// Writes `files` into `dir` atomically, one by one; returns their paths.

@@ -48,7 +48,9 @@ fn default_feeder_b() -> String {
     "soft".to_string()
 }
 
-/// V-bed settings of a profile (`[machine.vbed]`): carriers and knitout header values.
+/// V-bed settings of a profile (`[machine.vbed]`): carriers, stitch numbers, the waste-yarn
+/// start and end, and the knitting techniques the knitout writer uses (`config/machines.toml`
+/// documents each field).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VBedSettings {
@@ -60,26 +62,66 @@ pub struct VBedSettings {
     pub carriers: Vec<u8>,
     pub firm_carrier: u8,
     pub soft_carrier: u8,
-    /// Stitch number for knitting (`x-stitch-number`, DAT option bar R6).
-    #[serde(default = "default_stitch_number")]
-    pub stitch_number: u8,
+    /// Stitch numbers (`x-stitch-number`, DAT option bar R6) of the garment's firm and soft
+    /// yarns and of the waste yarn and draw thread.
+    #[serde(default = "default_firm_stitch")]
+    pub firm_stitch: u8,
+    #[serde(default = "default_soft_stitch")]
+    pub soft_stitch: u8,
+    #[serde(default = "default_waste_stitch")]
+    pub waste_stitch: u8,
     /// `;;Yarn-N:` values (`plies-weight colour`) of the firm and soft yarns.
     #[serde(default = "default_firm_yarn")]
     pub firm_yarn: String,
     #[serde(default = "default_soft_yarn")]
     pub soft_yarn: String,
-    /// Carrier of the waste yarn knitted after the garment, before the needles are dropped.
+    /// Carrier of the waste yarn: the waste section before the garment and the rows after it.
     #[serde(default = "default_waste_carrier")]
     pub waste_carrier: u8,
-    /// Rows of waste yarn (0: drop straight after the last course).
+    /// Courses of waste yarn knitted on empty needles before the draw thread.
+    #[serde(default = "default_waste_start_courses")]
+    pub waste_start_courses: u32,
+    /// Rows of waste yarn after the last course (0: drop straight after the last course).
     #[serde(default = "default_waste_rows")]
     pub waste_rows: u32,
     #[serde(default = "default_waste_yarn")]
     pub waste_yarn: String,
+    /// Carrier of the draw thread: one course between the waste section and the garment,
+    /// pulled out to release the garment's first course.
+    #[serde(default = "default_draw_carrier")]
+    pub draw_carrier: u8,
+    #[serde(default = "default_draw_yarn")]
+    pub draw_yarn: String,
+    /// A tuck on the held neighbour at every short-row turn, so the turn leaves no hole.
+    #[serde(default = "default_true")]
+    pub tuck_at_turns: bool,
+    /// Knit loops a yarn makes before its yarn-inserting hook is released.
+    #[serde(default = "default_hook_release_loops")]
+    pub hook_release_loops: u32,
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_firm_stitch() -> u8 {
+    61
+}
+
+fn default_soft_stitch() -> u8 {
+    55
+}
+
+fn default_waste_stitch() -> u8 {
+    70
 }
 
 fn default_waste_carrier() -> u8 {
     1
+}
+
+fn default_waste_start_courses() -> u32 {
+    10
 }
 
 fn default_waste_rows() -> u32 {
@@ -88,6 +130,18 @@ fn default_waste_rows() -> u32 {
 
 fn default_waste_yarn() -> String {
     "1-40 red".to_string()
+}
+
+fn default_draw_carrier() -> u8 {
+    2
+}
+
+fn default_draw_yarn() -> String {
+    "1-40 white".to_string()
+}
+
+fn default_hook_release_loops() -> u32 {
+    8
 }
 
 // The seed paper's yarns: 40S cotton (firm, light blue) and 75D rubber (soft, white).
@@ -99,9 +153,9 @@ fn default_soft_yarn() -> String {
     "1-75 white".to_string()
 }
 
-fn default_stitch_number() -> u8 {
-    61
-}
+/// The fewest knit loops after which a yarn-inserting hook may be released: a yarn held by
+/// fewer does not stay in the fabric.
+pub const MIN_LOOPS_BEFORE_RELEASE: u32 = 2;
 
 impl Default for VBedSettings {
     /// The seed paper's Shima SVR093.
@@ -112,12 +166,19 @@ impl Default for VBedSettings {
             carriers: (1..=10).collect(),
             firm_carrier: 3,
             soft_carrier: 4,
-            stitch_number: default_stitch_number(),
+            firm_stitch: default_firm_stitch(),
+            soft_stitch: default_soft_stitch(),
+            waste_stitch: default_waste_stitch(),
             firm_yarn: default_firm_yarn(),
             soft_yarn: default_soft_yarn(),
             waste_carrier: default_waste_carrier(),
+            waste_start_courses: default_waste_start_courses(),
             waste_rows: default_waste_rows(),
             waste_yarn: default_waste_yarn(),
+            draw_carrier: default_draw_carrier(),
+            draw_yarn: default_draw_yarn(),
+            tuck_at_turns: true,
+            hook_release_loops: default_hook_release_loops(),
         }
     }
 }
@@ -269,17 +330,28 @@ impl MachineCatalog {
                 }
                 MachineKind::VBed => {
                     if let Some(v) = &m.vbed {
-                        let three = [v.firm_carrier, v.soft_carrier, v.waste_carrier];
-                        if three[0] == three[1] || three[0] == three[2] || three[1] == three[2] {
+                        let four = [
+                            v.firm_carrier,
+                            v.soft_carrier,
+                            v.waste_carrier,
+                            v.draw_carrier,
+                        ];
+                        if (0..4).any(|i| four[i + 1..].contains(&four[i])) {
                             return Err(invalid(
-                                "firm_carrier, soft_carrier and waste_carrier must differ"
+                                "firm_carrier, soft_carrier, waste_carrier and draw_carrier must differ"
                                     .to_string(),
                             ));
                         }
-                        for c in three {
+                        for c in four {
                             if !v.carriers.contains(&c) {
                                 return Err(invalid(format!("carrier {c} is not in carriers")));
                             }
+                        }
+                        if v.hook_release_loops < MIN_LOOPS_BEFORE_RELEASE {
+                            return Err(invalid(format!(
+                                "hook_release_loops = {}: a yarn must knit at least {MIN_LOOPS_BEFORE_RELEASE} loops before its hook is released",
+                                v.hook_release_loops
+                            )));
                         }
                     }
                 }

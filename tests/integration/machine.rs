@@ -78,10 +78,7 @@ fn golden_streams_knitout_and_dat() {
         );
         let program = knitout::from_map(&map, &svr, &v).unwrap();
         check_golden(&format!("{name}.k"), program.to_text().as_bytes());
-        check_golden(
-            &format!("{name}.dat"),
-            &shima::write_dat(&program, &v).unwrap(),
-        );
+        check_golden(&format!("{name}.dat"), &shima::write_dat(&program).unwrap());
     }
 }
 
@@ -203,9 +200,10 @@ fn selection_selects_exactly_the_feeder_b_stitches_on_every_brother() {
     }
 }
 
-/// The DAT of `program` reads back pixel for pixel and decodes to the program's passes.
-fn check_dat(ctx: &str, program: &KnitoutProgram, v: &VBedSettings) {
-    let bytes = shima::write_dat(program, v).unwrap();
+/// The DAT of `program` reads back pixel for pixel and decodes (with knitd's own reader) to
+/// the program's passes.
+fn check_dat(ctx: &str, program: &KnitoutProgram) {
+    let bytes = shima::write_dat(program).unwrap();
     let img = DatImage::from_bytes(&bytes).unwrap();
     assert_eq!(img.to_bytes(), bytes, "{ctx}: every pixel round-trips");
     let courses = shima::decode_courses(&img).unwrap();
@@ -214,19 +212,12 @@ fn check_dat(ctx: &str, program: &KnitoutProgram, v: &VBedSettings) {
 }
 
 knitd_test!(bundled_examples_give_valid_streams_knitout_and_dat, |dir| {
-    // The real knitting maps of the bundled designs, through every back-end.
+    // The real knitting maps of the bundled designs, through every back-end and both outside
+    // checkers.
     let config = knitd::pipeline::PlanConfig::bundled().unwrap();
     let kh868 = knitd::machine::profile::builtin("kh868").unwrap();
     let (svr, v) = vbed();
-    let checker = checker_available();
-    // The outside checker needs seconds per thousand knitout lines: it runs on the smallest
-    // example (and on the synthetic ones above); our own validator checks them all.
-    for (example, outside_check) in [
-        ("default", false),
-        ("triple-peak", false),
-        ("sleeve", false),
-        ("sheet", true),
-    ] {
+    for example in ["default", "triple-peak", "sleeve", "sheet"] {
         let design =
             knitd::design::load(&crate::util::repo_root().join("examples").join(example)).unwrap();
         let plan = knitd::pipeline::plan(&design, &config, &knitd::progress::NoProgress).unwrap();
@@ -246,10 +237,9 @@ knitd_test!(bundled_examples_give_valid_streams_knitout_and_dat, |dir| {
             "{example}: {:?}",
             &report.warnings[..report.warnings.len().min(5)]
         );
-        check_dat(example, &program, &v);
-        if checker && outside_check {
-            run_checker(dir, example, &text);
-        }
+        check_dat(example, &program);
+        run_knitout_vm(dir, example, &text);
+        check_decoded_dat(dir, example, &program);
     }
 });
 
@@ -314,7 +304,7 @@ fn dat_round_trips_and_decodes_to_the_knitout_it_came_from() {
         // Go through the text, as a machine operator's file would.
         let parsed = KnitoutProgram::parse(&program.to_text()).unwrap();
         assert_eq!(parsed, program, "{name}");
-        let bytes = shima::write_dat(&parsed, &v).unwrap();
+        let bytes = shima::write_dat(&parsed).unwrap();
         let img = DatImage::from_bytes(&bytes).unwrap();
         assert_eq!(img.to_bytes(), bytes, "{name}: every pixel round-trips");
         assert_eq!(
@@ -338,59 +328,106 @@ fn dat_round_trips_and_decodes_to_the_knitout_it_came_from() {
     }
 }
 
-/// Whether the outside checker (`pip install knitout-interpreter`) is importable.
-fn checker_available() -> bool {
-    Command::new("python3")
-        .args(["-c", "import knitout_interpreter.run_knitout"])
-        .output()
-        .is_ok_and(|o| o.status.success())
+/// The Python of outside checker `name` (a virtual environment `.ci/install-checkers` makes
+/// under `$KNITD_CHECKERS`, default `target/checkers`). The checkers are required: without
+/// them the test fails and says how to install them.
+fn checker_python(name: &str) -> PathBuf {
+    let root = std::env::var_os("KNITD_CHECKERS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| crate::util::repo_root().join("target/checkers"));
+    let python = root.join(name).join("bin/python");
+    assert!(
+        python.is_file(),
+        "the outside checker `{name}` is not installed ({} is missing): run `bash .ci/install-checkers` \
+         (`.ci/run` does) — the machine tests require it",
+        python.display()
+    );
+    python
 }
 
-const CHECKER: &str = r#"
-import sys, warnings
-from knitout_interpreter.run_knitout import run_knitout
-with warnings.catch_warnings(record=True) as caught:
-    warnings.simplefilter("always")
-    run_knitout(sys.argv[1])
-for w in caught:
-    print("warning:", w.category.__name__, " ".join(str(w.message).split()))
-"#;
+/// Runs checked-in script `tests/reference/<script>` with checker `checker` on `args`; the
+/// script must succeed. Returns its standard output.
+fn run_reference(checker: &str, script: &str, args: &[&Path]) -> String {
+    let script_path = crate::util::repo_root()
+        .join("tests/reference")
+        .join(script);
+    let out = Command::new(checker_python(checker))
+        .arg(&script_path)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{script} {args:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
 
-fn run_checker(dir: &Path, name: &str, text: &str) {
-    // The checker's virtual machine only knows the SWG091N2; our `;;Machine:` names the real
-    // machine, so the checker gets the program without that optional header.
+/// Runs `text` on the knitout virtual machine with full validation; returns its warnings.
+fn run_knitout_vm(dir: &Path, name: &str, text: &str) -> Vec<String> {
+    // The virtual machine only knows the SWG091N2; our `;;Machine:` names the real machine,
+    // so the checker gets the program without that optional header. Its parser knows no
+    // `x-…` extensions (stitch number, presser), which set no needle or yarn operation.
     let body: String = text
         .lines()
-        .filter(|l| !l.starts_with(";;Machine:"))
+        .filter(|l| !l.starts_with(";;Machine:") && !l.starts_with("x-"))
         .map(|l| format!("{l}\n"))
         .collect();
     let path = dir.join(format!("{name}.k"));
     std::fs::write(&path, body).unwrap();
-    let out = Command::new("python3")
-        .arg("-c")
-        .arg(CHECKER)
-        .arg(&path)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{name}: knitout checker failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    if !stdout.trim().is_empty() {
-        eprintln!("{name}: knitout checker notes:\n{stdout}");
+    let stdout = run_reference("knitout-vm", "run_knitout_vm.py", &[&path]);
+    let warnings: Vec<String> = stdout
+        .lines()
+        .filter(|l| l.starts_with("warning:"))
+        .map(String::from)
+        .collect();
+    if !warnings.is_empty() {
+        eprintln!(
+            "{name}: knitout virtual machine notes:\n{}",
+            warnings.join("\n")
+        );
+    }
+    warnings
+}
+
+/// The needle and yarn operations of a program, in order (headers, comments and settings
+/// left out): what a DAT must give back.
+fn operations(program: &KnitoutProgram) -> Vec<knitout::Line> {
+    program
+        .lines
+        .iter()
+        .filter(|l| matches!(l, knitout::Line::Needle { .. } | knitout::Line::Yarn(_)))
+        .cloned()
+        .collect()
+}
+
+/// Writes `program`'s DAT into `dir`, reads it back with the third-party decoder and checks
+/// that the decoded knitout has the program's needle and yarn operations, in order, with the
+/// same carriers.
+fn check_decoded_dat(dir: &Path, name: &str, program: &KnitoutProgram) {
+    let dat = dir.join(format!("{name}.dat"));
+    std::fs::write(&dat, shima::write_dat(program).unwrap()).unwrap();
+    let decoded_path = dir.join(format!("{name}.decoded.k"));
+    run_reference("dat-decoder", "decode_dat.py", &[&dat, &decoded_path]);
+    let decoded = KnitoutProgram::parse(&std::fs::read_to_string(&decoded_path).unwrap())
+        .unwrap_or_else(|e| panic!("{name}: decoded knitout: {e}"));
+    let (want, got) = (operations(program), operations(&decoded));
+    if let Some(i) = (0..want.len().max(got.len())).find(|&i| want.get(i) != got.get(i)) {
+        panic!(
+            "{name}: the decoded DAT differs from program.k at operation {i} of {}: program.k has {:?}, the DAT gives {:?}",
+            want.len(),
+            want.get(i),
+            got.get(i)
+        );
     }
 }
 
 knitd_test!(
-    knitout_passes_our_validator_and_the_outside_checker,
+    knitout_passes_our_validator_and_the_outside_checkers,
     |dir| {
         let (svr, v) = vbed();
-        let available = checker_available();
-        if !available {
-            eprintln!("note: knitout-interpreter is not installed (pip install knitout-interpreter); outside check skipped");
-        }
         for (name, map) in examples() {
             let program = knitout::from_map(&map, &svr, &v).unwrap();
             let text = program.to_text();
@@ -408,9 +445,9 @@ knitd_test!(
                 knitout::validate(&KnitoutProgram::parse(&text).unwrap(), svr.max_float).unwrap();
             assert!(report.longest_float <= svr.max_float);
             assert!(report.warnings.is_empty(), "{name}: {:?}", report.warnings);
-            if available {
-                run_checker(dir, name, &text);
-            }
+            let warnings = run_knitout_vm(dir, name, &text);
+            assert!(warnings.is_empty(), "{name}: {warnings:?}");
+            check_decoded_dat(dir, name, &program);
         }
     }
 );

@@ -1,4 +1,5 @@
-//! A DAT picture back to courses, and courses back to knitout carriage passes.
+//! A DAT picture back to courses, and courses back to knitout carriage passes: knitd's own
+//! reader of the layout its writer draws (the tests also require the third-party decoder).
 
 use super::layout::{bar, code, Layout, BARS, CLOSING_COURSES, OPENING_COURSES};
 use super::{DatError, DatImage};
@@ -12,7 +13,8 @@ pub struct DatCourse {
     pub row: usize,
     /// `None` for a course with no direction (transfer-only).
     pub direction: Option<Direction>,
-    /// Settings of option bars 1..=20, left and right (index o − 1).
+    /// Settings of option bars 1..=20, left and right (index o − 1); bar 1's entry is the
+    /// direction code read from the bar-1 pixel itself.
     pub left: [u8; BARS],
     pub right: [u8; BARS],
     /// Needle-area codes in pass order, as (needle slot, code); stopping marks left out.
@@ -32,11 +34,20 @@ impl DatCourse {
 
     /// The carriers of R3: none for 255 or 0, one carrier for 1..=10, digits otherwise.
     pub fn carriers(&self) -> Vec<u8> {
-        match self.r(bar::CARRIER) {
-            0 | bar::NO_CARRIER => Vec::new(),
-            c @ 1..=10 => vec![c],
-            c => c.to_string().bytes().map(|b| b - b'0').collect(),
-        }
+        carriers_of(self.r(bar::CARRIER))
+    }
+
+    /// Whether the course only moves yarn: no needle acts (soft misses at most).
+    pub fn moves_yarn_only(&self) -> bool {
+        self.ops.iter().all(|o| o.1 == code::SOFT_MISS)
+    }
+}
+
+fn carriers_of(v: u8) -> Vec<u8> {
+    match v {
+        0 | bar::NO_CARRIER => Vec::new(),
+        c @ 1..=10 => vec![c],
+        c => c.to_string().bytes().map(|b| b - b'0').collect(),
     }
 }
 
@@ -50,11 +61,14 @@ pub fn decode_courses(img: &DatImage) -> Result<Vec<DatCourse>, DatError> {
             img.width
         ),
     })?;
+    let direction_code = |v: u8| matches!(v, bar::RIGHTWARD | bar::LEFTWARD | bar::NO_DIRECTION);
     let mut out = Vec::new();
     for row in 0..usize::from(img.height) {
         let px = img.row(row);
-        let bars = (1..=BARS)
-            .all(|o| px[layout.left_bar(o).0] == o as u8 && px[layout.right_bar(o).0] == o as u8);
+        let bars = (2..=BARS)
+            .all(|o| px[layout.left_bar(o).0] == o as u8 && px[layout.right_bar(o).0] == o as u8)
+            && direction_code(px[layout.left_bar(1).0])
+            && direction_code(px[layout.right_bar(1).0]);
         if !bars {
             continue;
         }
@@ -65,11 +79,26 @@ pub fn decode_courses(img: &DatImage) -> Result<Vec<DatCourse>, DatError> {
             left[o - 1] = px[layout.left_bar(o).1];
             right[o - 1] = px[layout.right_bar(o).1];
         }
-        let direction = match right[bar::DIRECTION - 1] {
+        for (side, o) in [("L", layout.left_bar(1)), ("R", layout.right_bar(1))] {
+            if px[o.1] != 0 {
+                return Err(bad(format!(
+                    "the {side}1 setting pixel holds {}; the direction belongs in the bar itself",
+                    px[o.1]
+                )));
+            }
+        }
+        let (dl, dr) = (px[layout.left_bar(1).0], px[layout.right_bar(1).0]);
+        if dl != dr {
+            return Err(bad(format!(
+                "the direction is {dl} on the left and {dr} on the right"
+            )));
+        }
+        left[bar::DIRECTION - 1] = dl;
+        right[bar::DIRECTION - 1] = dr;
+        let direction = match dr {
             bar::RIGHTWARD => Some(Direction::Right),
             bar::LEFTWARD => Some(Direction::Left),
-            bar::NO_DIRECTION => None,
-            v => return Err(bad(format!("direction bar holds {v}, expected 6, 7 or 1"))),
+            _ => None,
         };
         let mut ops = Vec::new();
         let mut marks = Vec::new();
@@ -82,21 +111,27 @@ pub fn decode_courses(img: &DatImage) -> Result<Vec<DatCourse>, DatError> {
                 | code::TUCK_FRONT
                 | code::TUCK_BACK
                 | code::MISS_FRONT
-                | code::MISS_BACK) => ops.push((slot as i32, c)),
+                | code::MISS_BACK
+                | code::SOFT_MISS
+                | code::KNIT_FRONT_BACK) => ops.push((slot as i32, c)),
                 c => return Err(bad(format!("unknown needle code {c} at slot {slot}"))),
             }
         }
-        if let (Some(first), Some(last)) = (ops.first(), ops.last()) {
-            if marks != [first.0 - 1, last.0 + 1] {
-                return Err(bad(format!(
-                    "stopping marks at {marks:?}, expected one each side of slots {}..={}",
-                    first.0, last.0
-                )));
+        match (ops.first(), ops.last()) {
+            (Some(first), Some(last)) => {
+                if marks != [first.0 - 1, last.0 + 1] {
+                    return Err(bad(format!(
+                        "stopping marks at {marks:?}, expected one each side of slots {}..={}",
+                        first.0, last.0
+                    )));
+                }
             }
-        } else if !marks.is_empty() {
-            return Err(bad(
-                "stopping marks on a course with no operations".to_string()
-            ));
+            _ => {
+                return Err(bad(
+                    "a course with no needle operation (a yarn course needs a soft miss)"
+                        .to_string(),
+                ))
+            }
         }
         if direction == Some(Direction::Left) {
             ops.reverse();
@@ -113,7 +148,10 @@ pub fn decode_courses(img: &DatImage) -> Result<Vec<DatCourse>, DatError> {
 }
 
 /// The program's carriage passes and yarn operations from its courses (the opening and
-/// closing courses left out), in the form [`crate::machine::knitout::steps`] gives them.
+/// closing courses left out), in the form [`crate::machine::knitout::steps`] gives them: a
+/// release before its course's pass, an inhook (R15 = 10, R10 = c) or gripper-in (R10 = c)
+/// before it, an outhook (R15 = 20, R10 = 100 + c) or gripper-out after it; soft misses are
+/// the writer's own and give no operation.
 pub fn program_steps(courses: &[DatCourse]) -> Result<Vec<Step>, DatError> {
     if courses.len() < OPENING_COURSES + CLOSING_COURSES {
         return Err(DatError::BadCourse {
@@ -135,43 +173,43 @@ pub fn program_steps(courses: &[DatCourse]) -> Result<Vec<Step>, DatError> {
             reason,
         };
         let carriers = course.carriers();
-        let first = carriers.first().copied();
         let hook = course.r(bar::HOOK);
         let gripper = course.r(bar::GRIPPER);
-        if hook == bar::RELEASEHOOK {
-            let c = hooked
-                .take()
-                .ok_or_else(|| bad("releasehook with no carrier on the hook".to_string()))?;
-            steps.push(Step::Yarn(YarnOp::Releasehook(c)));
-        }
-        if course.ops.is_empty() {
-            let c = first.ok_or_else(|| bad("a yarn course with no carrier".to_string()))?;
-            match (hook, gripper) {
-                (bar::OUTHOOK, 0) => steps.push(Step::Yarn(YarnOp::Outhook(c))),
-                (0, g) if g > 100 => steps.push(Step::Yarn(YarnOp::Out(g - 100))),
-                (bar::RELEASEHOOK, 0) => {}
-                _ => {
-                    return Err(bad(format!(
-                        "a course with no operations and R15 = {hook}, R10 = {gripper}"
-                    )))
-                }
+        let gripper_carrier = || {
+            let c = gripper.checked_sub(bar::GRIPPER_OUT).unwrap_or(gripper);
+            match carriers_of(c)[..] {
+                [c] => Ok(c),
+                _ => Err(bad(format!("R10 = {gripper} names no single carrier"))),
             }
-            continue;
+        };
+        match hook {
+            0 if (1..=bar::GRIPPER_OUT).contains(&gripper) => {
+                steps.push(Step::Yarn(YarnOp::In(gripper_carrier()?)));
+            }
+            0 | bar::OUTHOOK => {}
+            bar::RELEASEHOOK => {
+                let c = hooked
+                    .take()
+                    .ok_or_else(|| bad("releasehook with no carrier on the hook".to_string()))?;
+                steps.push(Step::Yarn(YarnOp::Releasehook(c)));
+            }
+            bar::INHOOK => {
+                if gripper > bar::GRIPPER_OUT || carriers_of(gripper) != carriers {
+                    return Err(bad(format!(
+                        "inhook course with R10 = {gripper} and R3 = {}",
+                        course.r(bar::CARRIER)
+                    )));
+                }
+                let c = gripper_carrier()?;
+                hooked = Some(c);
+                steps.push(Step::Yarn(YarnOp::Inhook(c)));
+            }
+            h => return Err(bad(format!("unknown hook operation R15 = {h}"))),
         }
-        let direction = course
-            .direction
-            .ok_or_else(|| bad("a knitting course without a direction".to_string()))?;
-        if hook == bar::INHOOK {
-            let c = first.ok_or_else(|| bad("inhook on a course with no carrier".to_string()))?;
-            hooked = Some(c);
-            steps.push(Step::Yarn(YarnOp::Inhook(c)));
-        }
-        if (1..=100).contains(&gripper) {
-            steps.push(Step::Yarn(YarnOp::In(gripper)));
-        }
-        let ops = course
+        let needle_ops: Vec<(NeedleOpKind, Needle)> = course
             .ops
             .iter()
+            .filter(|o| o.1 != code::SOFT_MISS)
             .map(|&(slot, c)| {
                 let (kind, bed) = match c {
                     code::KNIT_FRONT => (NeedleOpKind::Knit, Bed::Front),
@@ -190,11 +228,34 @@ pub fn program_steps(courses: &[DatCourse]) -> Result<Vec<Step>, DatError> {
                 (kind, Needle { bed, number: slot })
             })
             .collect();
-        steps.push(Step::Pass(CarriagePass {
-            direction,
-            carriers,
-            ops,
-        }));
+        if course.ops.iter().any(|o| o.1 == code::KNIT_FRONT_BACK) {
+            return Err(bad(
+                "an all-needle course inside the program (knitd writes it only to close)"
+                    .to_string(),
+            ));
+        }
+        if !needle_ops.is_empty() {
+            let direction = course
+                .direction
+                .ok_or_else(|| bad("a knitting course without a direction".to_string()))?;
+            steps.push(Step::Pass(CarriagePass {
+                direction,
+                carriers: carriers.clone(),
+                ops: needle_ops,
+                stitch: course.r(bar::STITCH),
+                presser: course.r(bar::PRESSER) == bar::PRESSER_ON,
+            }));
+        }
+        if gripper > bar::GRIPPER_OUT {
+            let c = gripper_carrier()?;
+            steps.push(Step::Yarn(if hook == bar::OUTHOOK {
+                YarnOp::Outhook(c)
+            } else {
+                YarnOp::Out(c)
+            }));
+        } else if hook == bar::OUTHOOK {
+            return Err(bad(format!("outhook course with R10 = {gripper}")));
+        }
     }
     Ok(steps)
 }
@@ -204,15 +265,15 @@ mod tests {
     use super::*;
     use crate::knitmap::KnittingMap;
     use crate::machine::knitout::{self, KnitoutProgram};
-    use crate::machine::profile::{MachineCatalog, VBedSettings};
+    use crate::machine::profile::MachineCatalog;
     use crate::machine::shima::{write_dat, DatImage};
     use crate::machine::synthetic;
 
-    fn program(map: &KnittingMap) -> (KnitoutProgram, VBedSettings) {
+    fn program(map: &KnittingMap) -> KnitoutProgram {
         let cat = MachineCatalog::bundled();
         let e = cat.entry("shima-svr093").unwrap();
         let v = e.vbed.clone().unwrap();
-        (knitout::from_map(map, &e.profile, &v).unwrap(), v)
+        knitout::from_map(map, &e.profile, &v).unwrap()
     }
 
     #[test]
@@ -223,8 +284,8 @@ mod tests {
             synthetic::two_regions(12, 3),
             synthetic::rectangle(300, 2, synthetic::stripes3),
         ] {
-            let (prog, v) = program(&map);
-            let bytes = write_dat(&prog, &v).unwrap();
+            let prog = program(&map);
+            let bytes = write_dat(&prog).unwrap();
             let img = DatImage::from_bytes(&bytes).unwrap();
             assert_eq!(img.to_bytes(), bytes, "byte-exact re-encoding");
             let courses = decode_courses(&img).unwrap();
@@ -237,8 +298,8 @@ mod tests {
 
     #[test]
     fn layout_rules_hold() {
-        let (prog, v) = program(&synthetic::rectangle(8, 3, synthetic::birdseye));
-        let img = DatImage::from_bytes(&write_dat(&prog, &v).unwrap()).unwrap();
+        let prog = program(&synthetic::rectangle(8, 3, synthetic::birdseye));
+        let img = DatImage::from_bytes(&write_dat(&prog).unwrap()).unwrap();
         let courses = decode_courses(&img).unwrap();
         // Rows 0-4 empty, first course on row 5, opening courses as the reference lays out.
         assert!((0..5).all(|r| img.row(r).iter().all(|&p| p == 0)));
@@ -270,15 +331,53 @@ mod tests {
             assert_eq!(c.r(bar::CARRIAGE_MOVE) == 2, d == carriage, "row {}", c.row);
             carriage = d;
         }
-        // Width line: the top row, code 1 over every slot; an empty row below it.
+        // Width line: the top row, code 1 over every pixel between the bar-1 columns, and
+        // nothing else; an empty row below it.
         let top = usize::from(img.height) - 1;
         let layout = Layout::from_width(usize::from(img.width)).unwrap();
-        assert!((0..layout.slots).all(|s| img.get(layout.slot_x(s), top) == 1));
+        let line = layout.width_line();
+        assert_eq!(line.start, 50);
+        assert_eq!(line.end, layout.right_bar(1).0);
+        for x in 0..usize::from(img.width) {
+            assert_eq!(img.get(x, top) == 1, line.contains(&x), "x = {x}");
+        }
         assert!(img.row(top - 1).iter().all(|&p| p == 0));
-        // The first program course carries the inhook, and a later one the releasehook.
+        // The direction sits in the bar-1 pixels; their setting pixels stay empty.
+        for c in &courses {
+            let px = img.row(c.row);
+            let d = px[layout.left_bar(1).0];
+            assert!(d == 6 || d == 7, "row {}", c.row);
+            assert_eq!(px[layout.right_bar(1).0], d);
+            assert_eq!(px[layout.left_bar(1).1], 0);
+            assert_eq!(px[layout.right_bar(1).1], 0);
+        }
+        // Fixed courses carry no stitch number; the last one clears both beds at quarter pitch.
+        assert!(courses[..3].iter().all(|c| c.r(bar::STITCH) == 0));
+        assert_eq!(last.ops[0].1, code::KNIT_FRONT_BACK);
+        assert_eq!(last.l(bar::QUARTER_PITCH), 1);
+        // The first program course carries the inhook with its carrier in R10; a yarn course
+        // has a soft miss between stopping marks; outhook courses name 100 + the carrier.
         assert_eq!(courses[3].r(bar::HOOK), 10);
-        assert!(courses.iter().any(|c| c.r(bar::HOOK) == 90));
-        assert!(courses.iter().any(|c| c.r(bar::HOOK) == 20));
+        assert_eq!(courses[3].r(bar::GRIPPER), courses[3].r(bar::CARRIER));
+        let release: Vec<_> = courses.iter().filter(|c| c.r(bar::HOOK) == 90).collect();
+        assert!(!release.is_empty());
+        for c in release {
+            assert_eq!(c.ops.len(), 1);
+            assert_eq!(c.ops[0].1, code::SOFT_MISS);
+            assert_eq!(c.r(bar::CARRIER), 255);
+            assert_ne!(
+                c.r(bar::CARRIAGE_MOVE),
+                2,
+                "row {}: release on a carriage move",
+                c.row
+            );
+        }
+        let outhooks: Vec<_> = courses.iter().filter(|c| c.r(bar::HOOK) == 20).collect();
+        assert!(!outhooks.is_empty());
+        for c in outhooks {
+            assert_eq!(c.r(bar::GRIPPER), 100 + c.r(bar::CARRIER));
+            assert_eq!(c.direction, Some(Direction::Right));
+        }
     }
 
     proptest::proptest! {
@@ -294,9 +393,9 @@ mod tests {
             } else {
                 synthetic::rectangle(wales, courses, yarn)
             };
-            let (prog, v) = program(&map);
+            let prog = program(&map);
             knitout::validate(&prog, 11).unwrap();
-            let img = DatImage::from_bytes(&write_dat(&prog, &v).unwrap()).unwrap();
+            let img = DatImage::from_bytes(&write_dat(&prog).unwrap()).unwrap();
             let steps = program_steps(&decode_courses(&img).unwrap()).unwrap();
             proptest::prop_assert_eq!(steps, knitout::steps(&prog).unwrap());
         }
@@ -304,8 +403,8 @@ mod tests {
 
     #[test]
     fn missing_stopping_mark_is_reported() {
-        let (prog, v) = program(&synthetic::rectangle(6, 2, synthetic::birdseye));
-        let mut img = DatImage::from_bytes(&write_dat(&prog, &v).unwrap()).unwrap();
+        let prog = program(&synthetic::rectangle(6, 2, synthetic::birdseye));
+        let mut img = DatImage::from_bytes(&write_dat(&prog).unwrap()).unwrap();
         let layout = Layout::from_width(usize::from(img.width)).unwrap();
         img.set(layout.slot_x(0), 5, 0);
         assert!(matches!(

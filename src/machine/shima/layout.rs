@@ -3,11 +3,13 @@
 //! Columns: a 55-pixel margin, the needle slots (slot = front needle number, from 0), a 55-pixel
 //! margin. Each margin holds 20 option bars two pixels apart: left bar o at x = 49 − 2(o−1)
 //! with its setting just left of it, right bar o at x = xR + 2(o−1) (xR = 55 + slots + 5) with
-//! its setting just right of it. Bar pixels hold their own number, which is how a reader tells
-//! a course row from the others.
+//! its setting just right of it. Bar pixels hold their own number — except bar 1, whose pixel
+//! holds the course's direction (6 rightward, 7 leftward, 1 none) on both sides, as KnitPaint
+//! and the CMU knitout-to-dat writer have it; a reader tells a course row by its bars.
 //!
 //! Rows (bottom first): 5 empty rows, 3 opening courses, one course per carriage pass, 3
-//! closing courses, an empty row, the width line (code 1 over every needle slot).
+//! closing courses, an empty row, the width line (code 1 over every pixel between the two
+//! bar-1 columns).
 
 /// Pixels of margin each side of the needle slots.
 pub const MARGIN: usize = 55;
@@ -31,6 +33,12 @@ pub mod code {
     pub const MISS_FRONT: u8 = 216;
     pub const MISS_BACK: u8 = 217;
     pub const STOP: u8 = 13;
+    /// Soft miss: the carrier moves with the carriage, no needle acts (kicks, and the one
+    /// operation of a course that only moves a yarn: outhook, releasehook).
+    pub const SOFT_MISS: u8 = 16;
+    /// Knit front and back in one slot (quarter-pitch racking): the last closing course, with
+    /// no yarn, clears both beds.
+    pub const KNIT_FRONT_BACK: u8 = 3;
 }
 
 /// Option-bar settings (bar numbers) and their values.
@@ -48,9 +56,14 @@ pub mod bar {
     pub const MOVE: u8 = 2;
     /// R6: stitch number.
     pub const STITCH: usize = 6;
-    /// R7: 11 on the last closing course.
+    /// R7: 11 on the last closing course (drop failure detection, sinker reset).
     pub const END: usize = 7;
     pub const LAST_COURSE: u8 = 11;
+    /// R11: 101 = fabric presser on.
+    pub const PRESSER: usize = 11;
+    pub const PRESSER_ON: u8 = 101;
+    /// R10 value of an outhook course: 100 + carrier.
+    pub const GRIPPER_OUT: u8 = 100;
     /// R9: 1 on every course.
     pub const ALWAYS: usize = 9;
     /// R10: gripper, c = yarn in, 100 + c = yarn out.
@@ -60,9 +73,11 @@ pub mod bar {
     pub const INHOOK: u8 = 10;
     pub const OUTHOOK: u8 = 20;
     pub const RELEASEHOOK: u8 = 90;
-    /// L4: racking; 10 = no racking, as on the opening courses.
+    /// L4: racking direction; 10 = left (racking 0), as on the opening courses.
     pub const RACKING: usize = 4;
     pub const NO_RACKING: u8 = 10;
+    /// L3: 1 = quarter pitch (all-needle) racking, on the last closing course.
+    pub const QUARTER_PITCH: usize = 3;
 }
 
 /// The columns of a picture with `slots` needle slots.
@@ -96,6 +111,11 @@ impl Layout {
     pub fn right_bar(self, o: usize) -> (usize, usize) {
         let x = MARGIN + self.slots + (MARGIN - 1 - LEFT_BAR1) + 2 * (o - 1);
         (x, x + 1)
+    }
+
+    /// The pixels of the width line: every x strictly between the two bar-1 columns.
+    pub fn width_line(self) -> std::ops::Range<usize> {
+        self.left_bar(1).0 + 1..self.right_bar(1).0
     }
 }
 

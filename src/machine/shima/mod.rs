@@ -54,6 +54,28 @@ pub enum DatError {
         carrier: u8,
     },
 
+    #[error(
+        "pass {pass}: carrier {carrier} comes in on the yarn-inserting hook with a rightward pass"
+    )]
+    #[diagnostic(help(
+        "the hook must start leftward: make the carrier's first pass after `inhook` go leftward"
+    ))]
+    InhookRightward { pass: usize, carrier: u8 },
+
+    #[error("pass {pass}: `releasehook {carrier}` but carrier {carrier} is not on the yarn-inserting hook")]
+    #[diagnostic(help("release the hook once, after the `inhook` carrier has knitted"))]
+    ReleaseWithoutHook { pass: usize, carrier: u8 },
+
+    #[error("pass {pass}: `{op} {carrier}` before carrier {carrier} has acted on any needle")]
+    #[diagnostic(help(
+        "a DAT places yarn courses at the carrier's last needle: knit with the carrier first"
+    ))]
+    YarnWithoutPosition {
+        pass: usize,
+        op: &'static str,
+        carrier: u8,
+    },
+
     #[error("DAT file is {len} bytes, shorter than its {need}-byte header and palette")]
     #[diagnostic(help("the file is truncated or not a KnitPaint DAT"))]
     TooShort { len: usize, need: usize },

@@ -1,23 +1,37 @@
-//! A knitout program to a DAT picture.
+//! A knitout program to a DAT picture, laid out as KnitPaint and the CMU knitout-to-dat writer
+//! lay it out (see `docs/machine-outputs.md`).
 //!
-//! One course per carriage pass ([`crate::machine::knitout::steps`]). Yarn operations become
-//! settings: `inhook c` puts R15 = 10 and `in c` R10 = c on carrier c's next pass;
-//! `releasehook` puts R15 = 90 on the next pass (or a course of its own when a yarn operation
-//! comes first); `outhook c` / `out c` get a course of their own (R3 = c, R15 = 20 / R10 =
-//! 100 + c) with no needle operations. A course that goes the way the carriage last went gets
-//! R5 = 2 (carriage move); the carriage starts and ends on the left.
+//! One course per carriage pass ([`crate::machine::knitout::steps`]), with its stitch number
+//! (R6, from `x-stitch-number`) and presser (R11 = 101, from `x-presser-mode`). Yarn
+//! operations become settings, as the CMU writer does:
+//! - `inhook c`: R15 = 10 and R10 = c on carrier c's first pass, which must go leftward;
+//! - `releasehook c`: a course of its own going the way the hook came in (leftward), with no
+//!   yarn (R3 = 255), R15 = 90 and a soft miss (16) at the needle where carrier c last acted.
+//!   KnitPaint refuses a release on a carriage-move course, so when the course before it went
+//!   the same way, an empty course the other way (a soft miss, no yarn) comes first;
+//! - `outhook c`: R15 = 20 and R10 = 100 + c on carrier c's last pass when that pass went
+//!   rightward with carrier c alone and the presser off; otherwise a rightward course of its
+//!   own with R3 = c and a soft miss at carrier c's last needle (a course with no needle
+//!   operation cannot be read back);
+//! - `in c` / `out c` (the gripper alone): R10 = c on the first pass / a course with R10 =
+//!   100 + c.
+//!
+//! A course that goes the way the carriage last went gets R5 = 2 (carriage move); the carriage
+//! starts and ends on the left.
+
+use std::collections::BTreeMap;
 
 use super::layout::{bar, code, Layout, CLOSING_COURSES, EMPTY_ROWS};
 use super::{DatError, DatImage};
 use crate::knitmap::Direction;
 use crate::machine::knitout::{
     self, Bed, CarriagePass, KnitoutProgram, Needle, NeedleOpKind, Step, YarnOp,
+    DEFAULT_STITCH_NUMBER,
 };
-use crate::machine::profile::VBedSettings;
 
 /// The DAT file bytes for `program`.
-pub fn write_dat(program: &KnitoutProgram, vbed: &VBedSettings) -> Result<Vec<u8>, DatError> {
-    Ok(dat_image(program, vbed)?.to_bytes())
+pub fn write_dat(program: &KnitoutProgram) -> Result<Vec<u8>, DatError> {
+    Ok(dat_image(program)?.to_bytes())
 }
 
 /// One course row before it is drawn.
@@ -28,6 +42,9 @@ struct Course {
     ops: Vec<(i32, u8)>,
     left: [u8; 20],
     right: [u8; 20],
+    /// Whether the course comes from a carriage pass of the program (not a fixed course or a
+    /// yarn course of the writer's own).
+    from_pass: bool,
 }
 
 impl Course {
@@ -37,17 +54,27 @@ impl Course {
             ops: Vec::new(),
             left: [0; 20],
             right: [0; 20],
+            from_pass: false,
         };
         let d = match direction {
             Direction::Right => bar::RIGHTWARD,
             Direction::Left => bar::LEFTWARD,
         };
+        // The direction is drawn into the bar-1 pixels themselves (see `draw`); the settings
+        // array keeps it so that `draw` needs nothing else.
         c.left[bar::DIRECTION - 1] = d;
         c.right[bar::DIRECTION - 1] = d;
         c.right[bar::CARRIER - 1] = bar::NO_CARRIER;
         c.right[bar::STITCH - 1] = stitch;
         c.right[bar::ALWAYS - 1] = 1;
         c.left[bar::RACKING - 1] = bar::NO_RACKING;
+        c
+    }
+
+    /// A course with one soft miss at `needle` and no yarn (R3 = 255).
+    fn soft_miss(direction: Direction, stitch: u8, needle: i32) -> Course {
+        let mut c = Course::new(direction, stitch);
+        c.ops = vec![(needle, code::SOFT_MISS)];
         c
     }
 
@@ -98,7 +125,7 @@ fn carrier_code(pass: usize, carriers: &[u8]) -> Result<u8, DatError> {
 }
 
 /// The DAT picture for `program`.
-pub fn dat_image(program: &KnitoutProgram, vbed: &VBedSettings) -> Result<DatImage, DatError> {
+pub fn dat_image(program: &KnitoutProgram) -> Result<DatImage, DatError> {
     let steps = knitout::steps(program)?;
     let needles = steps.iter().flat_map(|s| match s {
         Step::Pass(p) => p.ops.iter().map(|o| o.1.number).collect::<Vec<_>>(),
@@ -116,35 +143,41 @@ pub fn dat_image(program: &KnitoutProgram, vbed: &VBedSettings) -> Result<DatIma
     let layout = Layout {
         slots: max_needle as usize + 2,
     };
-    let stitch = vbed.stitch_number;
-    let mut courses = Vec::new();
     let all: Vec<i32> = (1..=max_needle).collect();
-    for (c, d) in [
-        (code::MISS_FRONT, Direction::Right),
-        (code::KNIT_FRONT, Direction::Left),
-        (code::KNIT_BACK, Direction::Right),
-    ] {
-        let mut course = Course::new(d, stitch);
+    // The fixed courses carry no stitch number (R6 = 0), as in the CMU writer.
+    let fixed = |c: u8, d: Direction| {
+        let mut course = Course::new(d, 0);
         course.ops = all.iter().map(|&n| (n, c)).collect();
-        courses.push(course);
+        course
+    };
+    let mut builder = Builder {
+        courses: vec![
+            fixed(code::MISS_FRONT, Direction::Right),
+            fixed(code::KNIT_FRONT, Direction::Left),
+            fixed(code::KNIT_BACK, Direction::Right),
+        ],
+        last_needle: BTreeMap::new(),
+        hook: None,
+        pending_in: None,
+        stitch: DEFAULT_STITCH_NUMBER,
+    };
+    for (i, step) in steps.iter().enumerate() {
+        builder.step(i, step)?;
     }
-    program_courses(&steps, stitch, &mut courses)?;
-    // Closing courses end leftward: the carriage finishes on the left.
-    for (i, (c, d)) in [
-        (code::KNIT_FRONT, Direction::Left),
-        (code::KNIT_BACK, Direction::Right),
-        (code::MISS_FRONT, Direction::Left),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let mut course = Course::new(d, stitch);
-        course.ops = all.iter().map(|&n| (n, c)).collect();
-        if i + 1 == CLOSING_COURSES {
-            course.set(bar::END, bar::LAST_COURSE);
-        }
-        courses.push(course);
+    if let Some(p) = builder.pending_in {
+        return Err(dangling(steps.len(), p));
     }
+    let mut courses = builder.courses;
+    // Closing courses as the CMU writer ends: front and back knit with no yarn, then the
+    // quarter-pitch all-needle course that clears both beds with drop detection on (R7 = 11);
+    // the carriage finishes on the left.
+    courses.push(fixed(code::KNIT_FRONT, Direction::Left));
+    courses.push(fixed(code::KNIT_BACK, Direction::Right));
+    let mut last = fixed(code::KNIT_FRONT_BACK, Direction::Left);
+    last.left[bar::QUARTER_PITCH - 1] = 1;
+    last.set(bar::END, bar::LAST_COURSE);
+    courses.push(last);
+    debug_assert_eq!(CLOSING_COURSES, 3);
     // Carriage moves: the carriage starts on the left (as if it had last gone leftward).
     let mut carriage = Direction::Left;
     for course in &mut courses {
@@ -156,102 +189,158 @@ pub fn dat_image(program: &KnitoutProgram, vbed: &VBedSettings) -> Result<DatIma
     draw(layout, &courses)
 }
 
-/// The courses of the program's steps, appended to `courses`.
-fn program_courses(steps: &[Step], stitch: u8, courses: &mut Vec<Course>) -> Result<(), DatError> {
-    let mut pending_in: Option<YarnOp> = None;
-    let mut pending_release: Option<u8> = None;
-    let mut hooked: Option<u8> = None;
-    let opposite = |courses: &Vec<Course>| {
-        courses
-            .last()
-            .map_or(Direction::Right, |c: &Course| c.direction.reversed())
-    };
-    let dangling = |pass: usize, op: YarnOp| DatError::DanglingYarnIn {
+fn dangling(pass: usize, op: YarnOp) -> DatError {
+    DatError::DanglingYarnIn {
         pass,
         op: match op {
             YarnOp::Inhook(_) => "inhook",
             _ => "in",
         },
         carrier: op.carrier(),
-    };
-    for (i, step) in steps.iter().enumerate() {
+    }
+}
+
+/// The program courses, step by step.
+struct Builder {
+    courses: Vec<Course>,
+    /// Needle of each active carrier's last operation.
+    last_needle: BTreeMap<u8, i32>,
+    /// The carrier on the yarn-inserting hook and the direction it came in.
+    hook: Option<(u8, Direction)>,
+    /// `in` / `inhook` waiting for the carrier's first pass.
+    pending_in: Option<YarnOp>,
+    /// Stitch number of the latest pass (for the writer's own yarn courses).
+    stitch: u8,
+}
+
+impl Builder {
+    fn last_direction(&self) -> Direction {
+        self.courses.last().map_or(Direction::Left, |c| c.direction)
+    }
+
+    fn needle_of(&self, step: usize, op: YarnOp) -> Result<i32, DatError> {
+        self.last_needle
+            .get(&op.carrier())
+            .copied()
+            .ok_or(DatError::YarnWithoutPosition {
+                pass: step,
+                op: op.keyword(),
+                carrier: op.carrier(),
+            })
+    }
+
+    fn step(&mut self, i: usize, step: &Step) -> Result<(), DatError> {
         match step {
+            Step::Pass(p) => self.pass(i, p),
             Step::Yarn(op) => {
-                if let Some(p) = pending_in.take() {
+                if let Some(p) = self.pending_in.take() {
                     return Err(dangling(i, p));
                 }
                 match op {
                     YarnOp::In(_) | YarnOp::Inhook(_) => {
-                        flush_release(&mut pending_release, stitch, courses, opposite(courses));
-                        if let YarnOp::Inhook(c) = op {
-                            hooked = Some(*c);
-                        }
-                        pending_in = Some(*op);
+                        self.pending_in = Some(*op);
+                        Ok(())
                     }
-                    YarnOp::Releasehook(c) => {
-                        pending_release = Some(hooked.take().unwrap_or(*c));
-                    }
-                    YarnOp::Out(c) | YarnOp::Outhook(c) => {
-                        flush_release(&mut pending_release, stitch, courses, opposite(courses));
-                        let mut course = Course::new(opposite(courses), stitch);
-                        course.set(bar::CARRIER, carrier_code(i, &[*c])?);
-                        match op {
-                            YarnOp::Out(_) => course.set(bar::GRIPPER, 100 + *c),
-                            _ => course.set(bar::HOOK, bar::OUTHOOK),
-                        }
-                        courses.push(course);
-                    }
+                    YarnOp::Releasehook(c) => self.releasehook(i, *c),
+                    YarnOp::Out(_) | YarnOp::Outhook(_) => self.out(i, *op),
                 }
-            }
-            Step::Pass(p) => {
-                let mut course = pass_course(i, p, stitch)?;
-                if let Some(op) = pending_in.take() {
-                    if !p.carriers.contains(&op.carrier()) {
-                        return Err(dangling(i, op));
-                    }
-                    match op {
-                        YarnOp::Inhook(_) => course.set(bar::HOOK, bar::INHOOK),
-                        _ => course.set(bar::GRIPPER, op.carrier()),
-                    }
-                }
-                if pending_release.is_some() {
-                    if course.get(bar::HOOK) == 0 {
-                        course.set(bar::HOOK, bar::RELEASEHOOK);
-                        pending_release = None;
-                    } else {
-                        flush_release(&mut pending_release, stitch, courses, opposite(courses));
-                    }
-                }
-                courses.push(course);
             }
         }
     }
-    if let Some(p) = pending_in {
-        return Err(dangling(steps.len(), p));
-    }
-    flush_release(&mut pending_release, stitch, courses, opposite(courses));
-    Ok(())
-}
 
-/// A course of its own for a pending releasehook.
-fn flush_release(pending: &mut Option<u8>, stitch: u8, courses: &mut Vec<Course>, d: Direction) {
-    if let Some(c) = pending.take() {
-        let mut course = Course::new(d, stitch);
-        course.set(bar::CARRIER, c);
+    fn pass(&mut self, i: usize, p: &CarriagePass) -> Result<(), DatError> {
+        let mut course = Course::new(p.direction, p.stitch);
+        course.from_pass = true;
+        let carriers = carrier_code(i, &p.carriers)?;
+        course.set(bar::CARRIER, carriers);
+        if p.presser {
+            course.set(bar::PRESSER, bar::PRESSER_ON);
+        }
+        course.ops = p
+            .ops
+            .iter()
+            .map(|&(k, n)| (n.number, op_code(k, n)))
+            .collect();
+        if let Some(op) = self.pending_in.take() {
+            if !p.carriers.contains(&op.carrier()) {
+                return Err(dangling(i, op));
+            }
+            if let YarnOp::Inhook(c) = op {
+                if p.direction != Direction::Left {
+                    return Err(DatError::InhookRightward {
+                        pass: i,
+                        carrier: c,
+                    });
+                }
+                course.set(bar::HOOK, bar::INHOOK);
+                self.hook = Some((c, p.direction));
+            }
+            course.set(bar::GRIPPER, carriers);
+        }
+        if let Some(&(_, n)) = p.ops.last() {
+            for &c in &p.carriers {
+                self.last_needle.insert(c, n.number);
+            }
+        }
+        self.stitch = p.stitch;
+        self.courses.push(course);
+        Ok(())
+    }
+
+    fn releasehook(&mut self, i: usize, c: u8) -> Result<(), DatError> {
+        let direction = match self.hook.take() {
+            Some((h, d)) if h == c => d,
+            _ => {
+                return Err(DatError::ReleaseWithoutHook {
+                    pass: i,
+                    carrier: c,
+                })
+            }
+        };
+        let needle = self.needle_of(i, YarnOp::Releasehook(c))?;
+        if self.last_direction() == direction {
+            // Without it the release course would be a carriage move, which KnitPaint refuses.
+            self.courses
+                .push(Course::soft_miss(direction.reversed(), self.stitch, needle));
+        }
+        let mut course = Course::soft_miss(direction, self.stitch, needle);
         course.set(bar::HOOK, bar::RELEASEHOOK);
-        courses.push(course);
+        self.courses.push(course);
+        Ok(())
     }
-}
 
-fn pass_course(i: usize, p: &CarriagePass, stitch: u8) -> Result<Course, DatError> {
-    let mut course = Course::new(p.direction, stitch);
-    course.set(bar::CARRIER, carrier_code(i, &p.carriers)?);
-    course.ops = p
-        .ops
-        .iter()
-        .map(|&(k, n)| (n.number, op_code(k, n)))
-        .collect();
-    Ok(course)
+    fn out(&mut self, i: usize, op: YarnOp) -> Result<(), DatError> {
+        let c = op.carrier();
+        let needle = self.needle_of(i, op)?;
+        let code = carrier_code(i, &[c])?;
+        let gripper = bar::GRIPPER_OUT.saturating_add(code);
+        let hook = matches!(op, YarnOp::Outhook(_));
+        let mergeable = self.courses.last().is_some_and(|last| {
+            last.from_pass
+                && last.direction == Direction::Right
+                && last.get(bar::CARRIER) == code
+                && last.get(bar::HOOK) == 0
+                && last.get(bar::GRIPPER) == 0
+                && last.get(bar::PRESSER) == 0
+                && last.ops.iter().all(|o| o.0 <= needle)
+        });
+        let course = if mergeable {
+            self.courses.last_mut()
+        } else {
+            let mut course = Course::soft_miss(Direction::Right, self.stitch, needle);
+            course.set(bar::CARRIER, code);
+            self.courses.push(course);
+            self.courses.last_mut()
+        };
+        if let Some(course) = course {
+            course.set(bar::GRIPPER, gripper);
+            if hook {
+                course.set(bar::HOOK, bar::OUTHOOK);
+            }
+        }
+        self.last_needle.remove(&c);
+        Ok(())
+    }
 }
 
 fn draw(layout: Layout, courses: &[Course]) -> Result<DatImage, DatError> {
@@ -267,11 +356,19 @@ fn draw(layout: Layout, courses: &[Course]) -> Result<DatImage, DatError> {
         let row = EMPTY_ROWS + k;
         for o in 1..=20 {
             let (bx, sx) = layout.left_bar(o);
-            img.set(bx, row, o as u8);
-            img.set(sx, row, course.left[o - 1]);
+            if o == bar::DIRECTION {
+                img.set(bx, row, course.left[o - 1]);
+            } else {
+                img.set(bx, row, o as u8);
+                img.set(sx, row, course.left[o - 1]);
+            }
             let (bx, sx) = layout.right_bar(o);
-            img.set(bx, row, o as u8);
-            img.set(sx, row, course.right[o - 1]);
+            if o == bar::DIRECTION {
+                img.set(bx, row, course.right[o - 1]);
+            } else {
+                img.set(bx, row, o as u8);
+                img.set(sx, row, course.right[o - 1]);
+            }
         }
         let (Some(lo), Some(hi)) = (
             course.ops.iter().map(|o| o.0).min(),
@@ -286,8 +383,8 @@ fn draw(layout: Layout, courses: &[Course]) -> Result<DatImage, DatError> {
         img.set(layout.slot_x(hi as usize + 1), row, code::STOP);
     }
     let width_row = height - 1;
-    for slot in 0..layout.slots {
-        img.set(layout.slot_x(slot), width_row, code::WIDTH_LINE);
+    for x in layout.width_line() {
+        img.set(x, width_row, code::WIDTH_LINE);
     }
     Ok(img)
 }

@@ -1,0 +1,557 @@
+//! A knitting map as a knitout program for a V-bed (paper §5.2: two-yarn single-jersey
+//! jacquard, one pass per yarn per course).
+//!
+//! Conventions of the programs written here (see `docs/machine-outputs.md`):
+//! - wale `w` of the knitting map is front-bed needle `f(w+1)` (needle 0 stays free for the DAT
+//!   stopping mark); `;;Position: Center` asks the back-end to centre the work on the bed;
+//! - the firm and soft yarns each have a carrier (`[machine.vbed]` of the profile), and each
+//!   yarn its stitch number (`x-stitch-number` before its passes);
+//! - cast-on: alternate tucks leftward then rightward, a leftward knit row, the hook released
+//!   after that knit row (never before the yarn has knitted two loops); a rightward row too
+//!   when the first course goes leftward; if the first course has soft stitches, the soft
+//!   carrier comes in on the hook with leftward tucks and is released after its first passes;
+//! - each course: one pass per carrier (firm first) in the course's direction over that
+//!   carrier's stitches only (the other carrier's needles are passed without an operation); a
+//!   needle that never held a loop gets a tuck instead of a knit; a carrier on the wrong side
+//!   of its first needle gets a kickback (a miss the other way, a pass of its own) first;
+//! - a carrier enters with `inhook` (the yarn-inserting hook must start leftward: a rightward
+//!   first pass is preceded by leftward tucks); it leaves with `outhook` at the end of its yarn
+//!   region;
+//! - the end: `outhook` of the garment carriers, rows of waste yarn (the profile's waste
+//!   carrier) over every live needle, `outhook` of the waste carrier, then every needle is
+//!   dropped: the waste holds the last course until it is bound off or linked by hand.
+
+use super::{KnitoutError, KnitoutProgram, Line, Needle, NeedleOpKind, YarnOp};
+use crate::knitmap::{Direction, KnittingMap, Yarn};
+use crate::machine::profile::{MachineProfile, VBedSettings, MIN_LOOPS_BEFORE_RELEASE};
+use crate::machine::stream::{course_yarns, long_float};
+
+// ---------------------------------------------------------------------------------------------
+
+/// The knitout needle of wale `w`.
+pub fn wale_needle(wale: u32) -> i32 {
+    // Wales fit the bed (checked), and beds have at most u16::MAX needles.
+    wale as i32 + 1
+}
+
+/// Writes the knitting map as a knitout program for the V-bed `profile` with carriers from
+/// `vbed`.
+pub fn from_map(
+    map: &KnittingMap,
+    profile: &MachineProfile,
+    vbed: &VBedSettings,
+) -> Result<KnitoutProgram, KnitoutError> {
+    let yarns = course_yarns(map)?;
+    if map.wales + 2 > u32::from(profile.needle_count) {
+        return Err(KnitoutError::MapTooWide {
+            machine: profile.name.clone(),
+            map_wales: map.wales,
+            bed_needles: profile.needle_count,
+        });
+    }
+    let mut w = Writer {
+        lines: Vec::new(),
+        vbed,
+        live: vec![false; map.wales as usize + 2],
+        active: Vec::new(),
+        hooked: None,
+        hook_knits: 0,
+        hook_slot: None,
+        stitch: None,
+        position: Default::default(),
+    };
+    w.headers();
+    let first = &yarns[map.course_order[0].course as usize];
+    w.cast_on(map, first.contains(&Yarn::Soft));
+    let mut region = map.course_order[0].yarn_region;
+    for run in &map.course_order {
+        if run.yarn_region != region {
+            w.comment(format!(
+                " yarn region {}: the yarns of region {region} leave",
+                run.yarn_region
+            ));
+            w.take_out_all();
+            region = run.yarn_region;
+        }
+        let course_yarns = &yarns[run.course as usize];
+        if let Some(f) = long_float(course_yarns, profile.max_float) {
+            return Err(KnitoutError::FloatTooLong {
+                machine: profile.name.clone(),
+                course: run.course,
+                carrier: vbed.carrier(f.yarn),
+                yarn: f.yarn.name().to_string(),
+                from_needle: wale_needle(run.first_wale) + f.start as i32,
+                length: f.length,
+                max: profile.max_float,
+            });
+        }
+        w.comment(format!(
+            " course {} ({} wales {}..={}, yarn region {})",
+            run.course,
+            run.direction.symbol(),
+            run.first_wale,
+            run.last_wale,
+            run.yarn_region
+        ));
+        for yarn in [Yarn::Firm, Yarn::Soft] {
+            let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
+                .zip(course_yarns)
+                .map(|(wale, &y)| (wale_needle(wale), y == yarn))
+                .collect();
+            if run.direction == Direction::Left {
+                own.reverse();
+            }
+            let (Some(first), Some(last)) =
+                (own.iter().position(|o| o.1), own.iter().rposition(|o| o.1))
+            else {
+                continue;
+            };
+            w.carrier_pass(vbed.carrier(yarn), run.direction, &own[first..=last]);
+        }
+        for wale in run.first_wale..=run.last_wale {
+            w.live[wale_needle(wale) as usize] = true;
+        }
+    }
+    w.comment(" end: carriers out, waste rows, needles dropped".to_string());
+    w.take_out_all();
+    let live: Vec<i32> = (0..w.live.len() as i32)
+        .filter(|&n| w.live[n as usize])
+        .collect();
+    w.waste_rows(&live);
+    for n in live {
+        w.lines.push(Line::Needle {
+            kind: NeedleOpKind::Drop,
+            direction: None,
+            needle: Needle::front(n),
+            carriers: Vec::new(),
+        });
+    }
+    Ok(KnitoutProgram { lines: w.lines })
+}
+
+impl VBedSettings {
+    /// The carrier holding `yarn`.
+    pub fn carrier(&self, yarn: Yarn) -> u8 {
+        match yarn {
+            Yarn::Firm => self.firm_carrier,
+            Yarn::Soft => self.soft_carrier,
+        }
+    }
+}
+
+struct Writer<'a> {
+    lines: Vec<Line>,
+    vbed: &'a VBedSettings,
+    /// Needles holding a loop, by knitout needle number.
+    live: Vec<bool>,
+    active: Vec<u8>,
+    hooked: Option<u8>,
+    /// Knit loops the hooked carrier has made.
+    hook_knits: u32,
+    /// The first needle the hook blocks (right of the hooked carrier's first loop).
+    hook_slot: Option<i32>,
+    /// The `x-stitch-number` in force.
+    stitch: Option<u8>,
+    /// Where each carrier is, in half-needles (2n+1 = just right of needle n).
+    position: std::collections::BTreeMap<u8, i32>,
+}
+
+impl Writer<'_> {
+    fn comment(&mut self, c: String) {
+        self.lines.push(Line::Comment(c));
+    }
+
+    fn headers(&mut self) {
+        let v = self.vbed;
+        let carriers: Vec<String> = v.carriers.iter().map(|c| c.to_string()).collect();
+        for (k, val) in [
+            ("Machine", v.machine_header.clone()),
+            ("Gauge", v.gauge.to_string()),
+            ("Carriers", carriers.join(" ")),
+            (&format!("Yarn-{}", v.firm_carrier), v.firm_yarn.clone()),
+            (&format!("Yarn-{}", v.soft_carrier), v.soft_yarn.clone()),
+            (&format!("Yarn-{}", v.waste_carrier), v.waste_yarn.clone()),
+            ("Position", "Center".to_string()),
+        ] {
+            self.lines.push(Line::Header(k.to_string(), val));
+        }
+        self.comment(format!(
+            " knitd: carrier {} firm yarn, carrier {} soft yarn; wale w on needle f(w+1)",
+            v.firm_carrier, v.soft_carrier
+        ));
+    }
+
+    /// The stitch number of carrier `c`'s yarn.
+    fn stitch_of(&self, c: u8) -> u8 {
+        let v = self.vbed;
+        if c == v.soft_carrier {
+            v.soft_stitch
+        } else if c == v.waste_carrier || c == v.draw_carrier {
+            v.waste_stitch
+        } else {
+            v.firm_stitch
+        }
+    }
+
+    fn op(&mut self, kind: NeedleOpKind, d: Direction, n: i32, c: u8) {
+        if self.hook_slot.is_some_and(|slot| n >= slot) {
+            // The hook would be in the way of this needle: release it first.
+            self.release();
+        }
+        let stitch = self.stitch_of(c);
+        if self.stitch != Some(stitch) {
+            self.stitch = Some(stitch);
+            self.lines
+                .push(Line::Extension(format!("x-stitch-number {stitch}")));
+        }
+        self.lines.push(Line::Needle {
+            kind,
+            direction: Some(d),
+            needle: Needle::front(n),
+            carriers: vec![c],
+        });
+        if self.hooked == Some(c) && kind != NeedleOpKind::Miss {
+            self.hook_slot.get_or_insert(n + 1);
+            if kind == NeedleOpKind::Knit {
+                self.hook_knits += 1;
+            }
+        }
+        self.position.insert(
+            c,
+            match d {
+                Direction::Right => 2 * n + 1,
+                Direction::Left => 2 * n - 1,
+            },
+        );
+    }
+
+    /// `inhook c`: the carrier comes in on the yarn-inserting hook (released first if another
+    /// carrier still holds it).
+    fn inhook(&mut self, c: u8) {
+        self.release();
+        self.yarn(YarnOp::Inhook(c));
+        self.active.push(c);
+        self.hooked = Some(c);
+        self.hook_knits = 0;
+        self.hook_slot = None;
+    }
+
+    /// Releases the hook, if a carrier holds it.
+    fn release(&mut self) {
+        if let Some(h) = self.hooked.take() {
+            self.yarn(YarnOp::Releasehook(h));
+        }
+        self.hook_slot = None;
+    }
+
+    /// Releases the hook once its carrier has knitted enough loops.
+    fn release_when_held(&mut self) {
+        let enough = self.vbed.hook_release_loops.max(MIN_LOOPS_BEFORE_RELEASE);
+        if self.hooked.is_some() && self.hook_knits >= enough {
+            self.release();
+        }
+    }
+
+    fn yarn(&mut self, op: YarnOp) {
+        self.lines.push(Line::Yarn(op));
+    }
+
+    /// Cast-on over the first course's needles: alternate tucks leftward then rightward, then
+    /// knit rows until the yarn has knitted enough loops to leave the hook and the carriage is
+    /// on the side the first course starts from. When the first course has soft stitches, the
+    /// soft carrier comes in here too, on the hook, with leftward tucks (the hook must start
+    /// leftward); its first course passes knit and release the hook.
+    fn cast_on(&mut self, map: &KnittingMap, soft_in_first_course: bool) {
+        let first = map.course_order[0];
+        let (lo, hi) = (wale_needle(first.first_wale), wale_needle(first.last_wale));
+        let c = self.vbed.firm_carrier;
+        self.comment(format!(
+            " cast-on on f{lo}..f{hi}: alternate tucks, knit rows"
+        ));
+        self.inhook(c);
+        for n in (lo..=hi).rev().step_by(2) {
+            self.op(NeedleOpKind::Tuck, Direction::Left, n, c);
+        }
+        for n in (lo..=hi).filter(|n| (hi - n) % 2 == 1) {
+            self.op(NeedleOpKind::Tuck, Direction::Right, n, c);
+        }
+        let mut d = Direction::Left;
+        loop {
+            let order: Vec<i32> = match d {
+                Direction::Left => (lo..=hi).rev().collect(),
+                Direction::Right => (lo..=hi).collect(),
+            };
+            for n in order {
+                self.op(NeedleOpKind::Knit, d, n, c);
+            }
+            if self.hook_knits >= MIN_LOOPS_BEFORE_RELEASE {
+                self.release();
+            }
+            // The last row goes the other way from the first course.
+            if self.hooked.is_none() && d != first.direction {
+                break;
+            }
+            d = d.reversed();
+        }
+        if soft_in_first_course {
+            let s = self.vbed.soft_carrier;
+            self.inhook(s);
+            for n in (lo..=hi).rev().step_by(2) {
+                self.op(NeedleOpKind::Tuck, Direction::Left, n, s);
+            }
+        }
+        for n in lo..=hi {
+            self.live[n as usize] = true;
+        }
+    }
+
+    /// One carrier's pass over `ops` (needle, own stitch) in pass order, first and last own.
+    fn carrier_pass(&mut self, c: u8, d: Direction, ops: &[(i32, bool)]) {
+        let start = ops[0].0;
+        if !self.active.contains(&c) {
+            self.inhook(c);
+            if d == Direction::Right {
+                // The hook must start leftward: tuck every other own needle leftward from the
+                // last one; the pass then knits over the tucks.
+                let own: Vec<i32> = ops.iter().filter(|o| o.1).map(|o| o.0).collect();
+                for &n in own.iter().rev().step_by(2) {
+                    self.op(NeedleOpKind::Tuck, Direction::Left, n, c);
+                    self.live[n as usize] = true;
+                }
+            }
+        } else if let Some(&pos) = self.position.get(&c) {
+            // Kickback: the carrier must start on the near side of its first needle.
+            let wrong_side = match d {
+                Direction::Right => pos > 2 * start,
+                Direction::Left => pos < 2 * start,
+            };
+            if wrong_side {
+                self.op(NeedleOpKind::Miss, d.reversed(), start, c);
+            }
+        }
+        for &(n, own) in ops {
+            if !own {
+                // The carrier passes the other yarn's needles without acting on them.
+                continue;
+            }
+            let kind = if self.live[n as usize] {
+                NeedleOpKind::Knit
+            } else {
+                NeedleOpKind::Tuck
+            };
+            self.op(kind, d, n, c);
+        }
+        self.release_when_held();
+    }
+
+    /// Rows of waste yarn over every live needle, so the last course stays secure once the
+    /// needles are dropped: the waste carrier comes in on the hook leftward, is released after
+    /// its first (knitting) row and leaves with `outhook`.
+    fn waste_rows(&mut self, live: &[i32]) {
+        let rows = self.vbed.waste_rows;
+        if rows == 0 || live.is_empty() {
+            return;
+        }
+        let c = self.vbed.waste_carrier;
+        self.inhook(c);
+        for r in 0..rows {
+            let d = if r % 2 == 0 {
+                Direction::Left
+            } else {
+                Direction::Right
+            };
+            let order: Vec<i32> = match d {
+                Direction::Left => live.iter().rev().copied().collect(),
+                Direction::Right => live.to_vec(),
+            };
+            for n in order {
+                self.op(NeedleOpKind::Knit, d, n, c);
+            }
+            if self.hook_knits >= MIN_LOOPS_BEFORE_RELEASE {
+                self.release();
+            }
+        }
+        self.take_out_all();
+    }
+
+    fn take_out_all(&mut self) {
+        self.release();
+        for c in std::mem::take(&mut self.active) {
+            self.yarn(YarnOp::Outhook(c));
+            self.position.remove(&c);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::machine::knitout::{steps, validate, CarriagePass, Step};
+    use crate::machine::profile::MachineCatalog;
+    use crate::machine::synthetic;
+
+    fn svr() -> (MachineProfile, VBedSettings) {
+        let cat = MachineCatalog::bundled();
+        let e = cat.entry("shima-svr093").unwrap();
+        (e.profile.clone(), e.vbed.clone().unwrap())
+    }
+
+    fn program(map: &KnittingMap) -> KnitoutProgram {
+        let (p, v) = svr();
+        from_map(map, &p, &v).unwrap()
+    }
+
+    #[test]
+    fn text_round_trips_through_the_parser() {
+        let prog = program(&synthetic::with_yarns(
+            synthetic::short_row_wedge(12, 3),
+            synthetic::birdseye,
+        ));
+        let text = prog.to_text();
+        assert!(text.starts_with(
+            ";!knitout-2\n;;Machine: SVR093\n;;Gauge: 14\n;;Carriers: 1 2 3 4 5 6 7 8 9 10\n"
+        ));
+        assert_eq!(KnitoutProgram::parse(&text).unwrap(), prog);
+    }
+
+    #[test]
+    fn written_programs_validate() {
+        for map in [
+            synthetic::rectangle(10, 6, synthetic::birdseye),
+            synthetic::rectangle(10, 5, synthetic::stripes3),
+            synthetic::with_yarns(synthetic::short_row_wedge(14, 4), synthetic::birdseye),
+            synthetic::two_regions(12, 3),
+            synthetic::two_regions(12, 4),
+            synthetic::rectangle(7, 3, |_, _| Yarn::Soft),
+        ] {
+            let prog = program(&map);
+            let report = validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+            assert!(report.warnings.is_empty(), "{:?}", report.warnings);
+            assert!(report.longest_float <= 11);
+        }
+    }
+
+    #[test]
+    fn each_course_is_one_pass_per_carrier_over_its_own_needles() {
+        let map = synthetic::rectangle(8, 2, synthetic::birdseye);
+        let prog = program(&map);
+        let passes: Vec<CarriagePass> = steps(&prog)
+            .unwrap()
+            .into_iter()
+            .filter_map(|s| match s {
+                Step::Pass(p) => Some(p),
+                Step::Yarn(_) => None,
+            })
+            .collect();
+        // Cast-on: 2 firm tuck passes, 1 firm knit pass, 1 soft tuck pass (course 0 has soft
+        // stitches); then course 0 (+): firm, soft.
+        let course0: Vec<_> = passes[4..6].to_vec();
+        assert_eq!(course0[0].carriers, vec![3]);
+        assert_eq!(course0[0].direction, Direction::Right);
+        let knit_needles = |p: &CarriagePass| -> Vec<i32> {
+            p.ops
+                .iter()
+                .filter(|o| o.0 == NeedleOpKind::Knit)
+                .map(|o| o.1.number)
+                .collect()
+        };
+        assert_eq!(knit_needles(&course0[0]), vec![1, 3, 5, 7]);
+        assert_eq!(course0[1].carriers, vec![4]);
+        assert_eq!(knit_needles(&course0[1]), vec![2, 4, 6, 8]);
+        assert!(course0[1]
+            .ops
+            .iter()
+            .all(|o| o.1.number >= 2 && o.1.number <= 8));
+    }
+
+    #[test]
+    fn validator_catches_hook_and_carrier_mistakes() {
+        let base = ";!knitout-2\n;;Carriers: 1 2 3\n";
+        let cases = [
+            (
+                "inhook 1\ntuck + f1 1\nreleasehook 1\nouthook 1\n",
+                "leftward",
+            ),
+            (
+                "inhook 1\ntuck - f2 1\nreleasehook 1\nouthook 1\n",
+                "before carrier 1 has knitted",
+            ),
+            (
+                "inhook 1\nknit - f2 1\nreleasehook 1\nouthook 1\n",
+                "after 1 knit loop",
+            ),
+            ("knit - f1 2\n", "not in"),
+            ("in 1\nknit - f1 1\nouthook 1\nouthook 1\n", "not in"),
+            (
+                "inhook 1\nknit - f2 1\nknit + f3 1\nreleasehook 1\nouthook 1\n",
+                "hook",
+            ),
+            ("in 4\n", "Carriers"),
+            ("in 1\nknit + f1 1\n", "still in"),
+            (
+                "in 1\nknit + f1 1\nknit + f30 1\nouthook 1\n",
+                "floats over 28",
+            ),
+        ];
+        for (body, want) in cases {
+            let prog = KnitoutProgram::parse(&format!("{base}{body}")).unwrap();
+            let err = validate(&prog, 11).unwrap_err().to_string();
+            assert!(err.contains(want), "{body}: {err}");
+        }
+    }
+
+    #[test]
+    fn parser_reports_line_numbers() {
+        let err = KnitoutProgram::parse(";!knitout-2\n;;Carriers: 1\nknit + q3 1\n").unwrap_err();
+        assert!(matches!(err, KnitoutError::Parse { line: 3, .. }), "{err}");
+        let err = KnitoutProgram::parse("knit + f1 1\n").unwrap_err();
+        assert!(matches!(err, KnitoutError::Parse { line: 1, .. }));
+        let err = KnitoutProgram::parse(";!knitout-2\nknit + f1 1\n;;Carriers: 1\n").unwrap_err();
+        assert!(err.to_string().contains("header line after"));
+    }
+
+    #[test]
+    fn a_map_starting_leftward_validates_and_round_trips_through_dat() {
+        let runs = [
+            (Direction::Left, 0, 9, 0),
+            (Direction::Right, 1, 9, 0),
+            (Direction::Left, 0, 9, 0),
+        ];
+        let map = synthetic::from_runs(10, &runs, synthetic::birdseye);
+        let prog = program(&map);
+        validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+        let img = crate::machine::shima::DatImage::from_bytes(
+            &crate::machine::shima::write_dat(&prog).unwrap(),
+        )
+        .unwrap();
+        let courses = crate::machine::shima::decode_courses(&img).unwrap();
+        assert_eq!(
+            crate::machine::shima::program_steps(&courses).unwrap(),
+            steps(&prog).unwrap()
+        );
+    }
+
+    #[test]
+    fn long_float_is_refused() {
+        let map = synthetic::rectangle(20, 1, |_, w| {
+            if w == 0 || w == 19 {
+                Yarn::Soft
+            } else {
+                Yarn::Firm
+            }
+        });
+        let (p, v) = svr();
+        let err = from_map(&map, &p, &v).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                KnitoutError::FloatTooLong {
+                    length: 18,
+                    carrier: 4,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+    }
+}
