@@ -14,6 +14,11 @@ pub trait Progress: Sync {
     fn finish_stage(&self, name: &str, seconds: f64) {
         let _ = (name, seconds);
     }
+    /// Whether whoever started the work wants it stopped (a cancelled daemon job). Long stages
+    /// (the cloth simulation) check it between steps and return their `Cancelled` error.
+    fn cancelled(&self) -> bool {
+        false
+    }
 }
 
 /// A [`Progress`] that discards everything (tests, benchmarks).
