@@ -50,25 +50,7 @@ pub enum StitchKind {
     Support,
 }
 
-/// The two yarns of single-jersey jacquard.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, Default,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum Yarn {
-    #[default]
-    Firm,
-    Soft,
-}
-
-impl Yarn {
-    pub fn name(self) -> &'static str {
-        match self {
-            Yarn::Firm => "firm",
-            Yarn::Soft => "soft",
-        }
-    }
-}
+pub use crate::material::Yarn;
 
 /// One stitch of the knitting map.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -12,6 +12,7 @@
 #![forbid(unsafe_code)]
 
 pub mod atomic;
+pub mod bench;
 pub mod body;
 pub mod cli;
 pub mod compensate;
@@ -21,6 +22,7 @@ pub mod design;
 pub mod field;
 pub mod knitmap;
 pub mod machine;
+pub mod material;
 pub mod mesh;
 pub mod mock;
 pub mod pipeline;

@@ -16,19 +16,19 @@ use thiserror::Error;
 
 use crate::compensate::{self, CompensateError, CompensateOptions, LevelCompensation};
 use crate::courses::{self, CourseError, CourseParams, CourseReport};
-use crate::design::material::MAX_LEVEL;
 use crate::design::{self, Design, DesignError};
 use crate::field::FieldSource;
 use crate::field::{self, CutReport, FieldError, PreparedField};
 use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::machine::outputs::{self, OutputError, OutputFile};
 use crate::machine::profile::{MachineCatalog, ProfileError};
+use crate::material::{self, PatternError, PatternLibrary};
 use crate::mesh::{self, Adjacency, TriMesh};
 use crate::progress::Progress;
 use crate::render::{self, RenderError, RenderOptions};
 use crate::stitch::{self, StitchError, StitchParams, StitchReport};
 use crate::tiling::floats::{self, FloatReport};
-use crate::tiling::{self, PatternError, PatternLibrary, TilingError, TilingOptions, TilingReport};
+use crate::tiling::{self, TilingError, TilingOptions, TilingReport};
 
 /// The `format` tag of `report.json`.
 pub const REPORT_FORMAT: &str = "knitd/report@1";
@@ -291,12 +291,7 @@ pub fn plan_surface(
         let floats = floats::analyse(&map, params.max_float);
         Ok::<_, PlanError>((levels, tiling, breaks, floats))
     })?;
-    let mut stitches_per_level = vec![0usize; MAX_LEVEL as usize + 1];
-    for &l in &stitch_levels {
-        if let Some(n) = stitches_per_level.get_mut(l as usize) {
-            *n += 1;
-        }
-    }
+    let stitches_per_level = material::count_per_level(&stitch_levels);
     let s = &params.stitch;
     let nominal = compensated.mesh.area() / (s.stitch_width_mm * s.stitch_height_mm);
     let report = SurfaceReport {
@@ -481,12 +476,7 @@ pub fn plan(
     progress.finish_stage("machine", seconds);
     timings.insert("machine".into(), seconds);
 
-    let mut triangles_per_level = vec![0usize; MAX_LEVEL as usize + 1];
-    for &l in &triangle_levels {
-        if let Some(n) = triangles_per_level.get_mut(l as usize) {
-            *n += 1;
-        }
-    }
+    let triangles_per_level = material::count_per_level(&triangle_levels);
     let report = PlanReport {
         format: REPORT_FORMAT,
         design: design.name.clone(),

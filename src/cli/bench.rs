@@ -1,5 +1,5 @@
 //! `knitd bench`: benchmarks that print figures (not tests). Each case is a subcommand whose
-//! implementation lives with the code it measures.
+//! implementation lives in `src/bench/`.
 
 /// Options of `knitd bench`.
 #[derive(Debug, clap::Args)]
@@ -12,17 +12,17 @@ pub struct Args {
 #[derive(Debug, clap::Subcommand)]
 pub enum Case {
     /// Field → wale curves → stitch mesh → knitting map on a hemisphere at the paper's scale.
-    Pipeline(crate::stitch::bench::PipelineArgs),
+    Pipeline(crate::bench::pipeline::PipelineArgs),
     /// Stitch-size compensation and SJJ tiling (MST and BFS) with floats, ~800k stitches.
-    Tiling(crate::tiling::bench::Args),
+    Tiling(crate::bench::tiling::Args),
     /// Host response time (reqLine → cnfLine) over a pseudo-terminal against the mock machine.
-    Serial(crate::machine::brother::bench::Args),
+    Serial(crate::bench::serial::Args),
 }
 
 pub fn run(args: Args) -> miette::Result<()> {
     match args.case {
-        Case::Pipeline(a) => crate::stitch::bench::run(a),
-        Case::Tiling(a) => crate::tiling::bench::run(a),
-        Case::Serial(a) => crate::machine::brother::bench::run(a),
+        Case::Pipeline(a) => crate::bench::pipeline::run(a),
+        Case::Tiling(a) => crate::bench::tiling::run(a),
+        Case::Serial(a) => crate::bench::serial::run(a),
     }
 }

@@ -29,10 +29,10 @@ use faer::{Mat, Side};
 use nalgebra::{Matrix2x3, Matrix3x2, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::design::material::MAX_LEVEL;
 use crate::knitmap::{KnittingMap, StitchMesh};
+use crate::material::LEVELS;
+use crate::material::{PatternError, PatternLibrary};
 use crate::mesh::TriMesh;
-use crate::tiling::{PatternError, PatternLibrary};
 
 use locate::TriangleLocator;
 
@@ -575,7 +575,7 @@ pub fn compensation_report<F: CourseDirection>(
             found: triangle_levels.len(),
         });
     }
-    let levels = MAX_LEVEL as usize + 1;
+    let levels = LEVELS;
     let mut acc = vec![[0.0f64; 7]; levels];
     let mut count = vec![0usize; levels];
     for t in 0..mesh.triangle_count() {

@@ -47,8 +47,7 @@ pub struct BoxRegion {
 
 use crate::mesh::TriMesh;
 
-/// The highest material level (0 firm, 1 medium, 2 soft).
-pub const MAX_LEVEL: u8 = 2;
+use crate::material::MAX_LEVEL;
 
 /// Errors of the material distribution.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]

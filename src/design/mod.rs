@@ -19,8 +19,8 @@ pub use paths::{resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
 use crate::compensate::CompensateOptions;
 use crate::field::FieldSource;
 use crate::machine::stream::Placement;
+use crate::material::PatternOverride;
 use crate::mesh::TriMesh;
-use crate::tiling::patterns::PatternOverride;
 use crate::tiling::SeamMode;
 use material::MaterialSpec;
 

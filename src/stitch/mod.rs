@@ -17,8 +17,6 @@ mod strip;
 pub(crate) mod testmesh;
 mod wales;
 
-pub mod bench;
-
 use nalgebra::Vector3;
 use serde::Serialize;
 

@@ -7,10 +7,8 @@
 //! so seams run along that tree; [`SeamMode::Bfs`] is plain breadth-first flooding. The report
 //! always gives the seam length of both, so the gain is visible.
 
-pub mod bench;
 pub mod floats;
 pub mod flood;
-pub mod patterns;
 pub mod seams;
 pub mod synthetic;
 pub mod topology;
@@ -18,9 +16,9 @@ pub mod topology;
 use serde::{Deserialize, Serialize};
 
 use crate::knitmap::{KnittingMap, StitchMesh, Yarn};
+use crate::material::{PatternError, PatternLibrary};
 
 pub use flood::SeamLength;
-pub use patterns::{Pattern, PatternError, PatternLibrary};
 
 use flood::TileSize;
 use topology::{Topology, NONE};

@@ -5,13 +5,12 @@ use std::collections::BTreeMap;
 
 use knitd::design::material::MaterialSpec;
 use knitd::field::FieldSource;
+use knitd::material::{PatternLibrary, PatternOverride, StitchSize};
 use knitd::mesh::shapes::{Hemisphere, Sheet, TriplePeak};
 use knitd::mesh::TriMesh;
 use knitd::pipeline::{plan_surface, SurfaceParams, SurfacePlan};
 use knitd::progress::NoProgress;
 use knitd::tiling::floats::{analyse, break_long_floats};
-use knitd::tiling::patterns::{PatternOverride, StitchSize};
-use knitd::tiling::PatternLibrary;
 
 use crate::util::knitd;
 

@@ -5,10 +5,8 @@
 //! - [`session`]: [`run_job`], the course-by-course session with resume and operator controls.
 //! - [`assist`]: [`run_assist`], the same job stepped by hand on a machine without the board.
 //! - [`cursor`]: the durable row cursor.
-//! - [`bench`]: `knitd bench serial`.
 
 pub mod assist;
-pub mod bench;
 pub mod cursor;
 pub mod error;
 pub mod lines;

@@ -10,8 +10,9 @@ use crate::field::{compute_distance, triangle_frames, FieldSource};
 use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::mesh::shapes::Hemisphere;
 
-use super::synthetic::{dome_heights, triple_peak_heights, SyntheticSheet};
-use super::{floats, tile, PatternLibrary, SeamMode, TilingOptions};
+use crate::material::PatternLibrary;
+use crate::tiling::synthetic::{dome_heights, triple_peak_heights, SyntheticSheet};
+use crate::tiling::{floats, tile, SeamMode, TilingOptions};
 
 /// Options of `knitd bench tiling`.
 #[derive(Debug, clap::Args)]

@@ -16,8 +16,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::design::material::MAX_LEVEL;
-use crate::knitmap::Yarn;
+use super::{Yarn, MAX_LEVEL};
 
 /// Largest tile dimension (rows or columns) the library accepts (issue 3: m, n ≤ 12).
 pub const MAX_TILE_SIZE: usize = 12;

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use miette::IntoDiagnostic;
 use tokio::sync::{broadcast, mpsc};
 
-use super::session::{run_job, KnitJob, KnitOutcome, Timeouts};
+use crate::machine::brother::session::{run_job, KnitJob, KnitOutcome, Timeouts};
 use crate::machine::stream::NeedleStream;
 use crate::mock::{FaultPlan, MockConfig, MockMachine};
 
