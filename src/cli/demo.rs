@@ -1,5 +1,6 @@
 //! `knitd demo`: the whole service end to end on the bundled default design — daemon with a
 //! config in a folder, mock machine on a pseudo-terminal, inbox → plan → knit → DAT on a share.
+//! With `--console` the daemon stays up afterwards for the operator console.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -21,7 +22,28 @@ pub struct Args {
     /// Give up after this many seconds.
     #[arg(long, default_value_t = 600.0)]
     pub timeout: f64,
+    /// Keep the daemon running after the demo, with the operator console (a web page) at the
+    /// printed address, until Ctrl-C. Adds a mock machine at a person's pace and one knitted
+    /// by hand (assist mode) to try the console with.
+    #[arg(long)]
+    pub console: bool,
 }
+
+/// The machines `--console` adds to [`DEMO_CONFIG`].
+pub const CONSOLE_MACHINES: &str = r#"
+[[machine]]
+name = "mock-slow"
+profile = "kh868"
+port = "mock"
+# A carriage at a person's pace: time to pause, go back and watch the map.
+mock_speed = 150.0
+
+[[machine]]
+name = "hand"
+profile = "kh868"
+# Assist mode: knitted by hand, one `step` per pass.
+port = "assist"
+"#;
 
 /// Knitting sessions the demo starts before giving up on an interrupted job.
 const MAX_KNIT_ATTEMPTS: u32 = 5;
@@ -76,7 +98,12 @@ pub fn run(args: Args) -> miette::Result<()> {
     };
     let dir = std::path::absolute(&dir).unwrap_or(dir);
     let config_path = dir.join("knitd.toml");
-    crate::atomic::write_atomic(&config_path, DEMO_CONFIG.as_bytes())
+    let config_text = if args.console {
+        format!("{DEMO_CONFIG}{CONSOLE_MACHINES}")
+    } else {
+        DEMO_CONFIG.to_string()
+    };
+    crate::atomic::write_atomic(&config_path, config_text.as_bytes())
         .map_err(|e| miette::miette!("cannot write {}: {e}", config_path.display()))?;
     let config = Config::load(&config_path)?;
     if let Some(share) = &config.share.dir {
@@ -91,7 +118,20 @@ pub fn run(args: Args) -> miette::Result<()> {
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout.max(1.0));
     let result = runtime.block_on(async {
         let svc = service::start(config, backends::builtin()).await?;
+        if args.console {
+            println!(
+                "  console       http://{}/ (open it in a browser)",
+                svc.addr
+            );
+        }
         let outcome = drive(&svc, &args.design, &dir, deadline).await;
+        if args.console && outcome.is_ok() {
+            println!(
+                "knitd keeps running for the console at http://{}/ — press Ctrl-C to stop",
+                svc.addr
+            );
+            wait_for_stop().await;
+        }
         svc.stop().await;
         outcome
     });
@@ -234,6 +274,22 @@ async fn drive(
     }
     println!("  job store     {}", svc.config.store_path().display());
     Ok(())
+}
+
+/// Until Ctrl-C or SIGTERM.
+async fn wait_for_stop() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match signal(SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(_) => {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
 }
 
 async fn wait_job(

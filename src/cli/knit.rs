@@ -86,6 +86,10 @@ fn print_event(event: &KnitEvent, total: usize, yes: bool) {
             }
         }
         KnitEvent::Instruction { text, .. } => eprintln!("{text}(Enter when done)"),
+        KnitEvent::Moved { pass, course, .. } => match course {
+            Some(c) => eprintln!("moved: course {c} (pass {pass}) is knitted next"),
+            None => eprintln!("moved: pass {pass} is knitted next"),
+        },
         KnitEvent::Paused { pass } => eprintln!("paused before pass {pass}"),
         KnitEvent::Resumed { pass } => eprintln!("resumed at pass {pass}"),
         KnitEvent::Finished => eprintln!("finished"),

@@ -1,6 +1,8 @@
 //! The HTTP control API (axum). JSON in and out; errors are `{"error": …, "help": …}` with a
 //! 4xx/5xx status. When a token is configured, every request needs
-//! `Authorization: Bearer <token>`. See docs/daemon.md for the reference.
+//! `Authorization: Bearer <token>`. See docs/daemon.md for the reference. The operator
+//! console's page and files (`/`, `/console/…`, see [`super::console`]) are served without a
+//! token: they hold no data, and every API call the page makes carries it.
 
 use std::collections::BTreeMap;
 use std::convert::Infallible;
@@ -20,6 +22,7 @@ use tokio::sync::broadcast;
 
 use crate::machine::control::OperatorCommand;
 
+use super::console::{self, SheetView};
 use super::error::DaemonError;
 use super::knitting::{DaemonEvent, MachineHub, MachineView};
 use super::store::{Delivery, Job, Store};
@@ -82,9 +85,9 @@ struct ApiError(StatusCode, DaemonError);
 impl From<DaemonError> for ApiError {
     fn from(e: DaemonError) -> Self {
         let status = match &e {
-            DaemonError::NoSuchJob { .. } | DaemonError::NoSuchMachine { .. } => {
-                StatusCode::NOT_FOUND
-            }
+            DaemonError::NoSuchJob { .. }
+            | DaemonError::NoSuchMachine { .. }
+            | DaemonError::NoPlanFile { .. } => StatusCode::NOT_FOUND,
             DaemonError::WrongState { .. }
             | DaemonError::MachineBusy { .. }
             | DaemonError::NotRunning { .. } => StatusCode::CONFLICT,
@@ -115,7 +118,12 @@ pub fn router(state: ApiState) -> Router {
         .route("/v1/jobs/{id}/command", post(command))
         .route("/v1/machines", get(machines))
         .route("/v1/events", get(events))
+        .route("/v1/jobs/{id}/sheet", get(sheet))
+        .route("/v1/jobs/{id}/map.png", get(map_png))
+        .route("/v1/deliveries", get(deliveries))
+        .route("/v1/openapi.json", get(openapi))
         .layer(middleware::from_fn_with_state(state.clone(), auth))
+        .merge(console::router())
         .with_state(state)
 }
 
@@ -205,6 +213,48 @@ async fn command(
 
 async fn machines(State(s): State<ApiState>) -> Json<Vec<MachineView>> {
     Json(s.hub.machines())
+}
+
+/// Runs blocking plan-file work for `id` off the runtime.
+async fn with_job<T: Send + 'static>(
+    s: &ApiState,
+    id: &str,
+    work: fn(&Job) -> Result<T, DaemonError>,
+) -> Result<T, ApiError> {
+    let job = s.store.job(id)?;
+    let (id, out_dir) = (job.id.clone(), job.out_dir.clone());
+    let done = tokio::task::spawn_blocking(move || work(&job))
+        .await
+        .map_err(|e| DaemonError::BadPlanFile {
+            id,
+            path: out_dir,
+            reason: format!("the plan reader stopped: {e}"),
+        })?;
+    Ok(done?)
+}
+
+async fn sheet(
+    State(s): State<ApiState>,
+    Path(id): Path<String>,
+) -> Result<Json<SheetView>, ApiError> {
+    Ok(Json(with_job(&s, &id, console::sheet).await?))
+}
+
+async fn map_png(State(s): State<ApiState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let png = with_job(&s, &id, console::map_picture).await?;
+    Ok(([(header::CONTENT_TYPE, "image/png")], png).into_response())
+}
+
+async fn deliveries(State(s): State<ApiState>) -> Result<Json<Vec<Delivery>>, ApiError> {
+    Ok(Json(s.store.deliveries()?))
+}
+
+async fn openapi() -> Response {
+    (
+        [(header::CONTENT_TYPE, "application/json")],
+        console::OPENAPI_JSON,
+    )
+        .into_response()
 }
 
 fn event_job(ev: &DaemonEvent) -> &str {

@@ -1,7 +1,8 @@
 //! The real [`Planner`] and [`Knitter`] behind `knitd serve` and `knitd demo`: the design
 //! pipeline (`crate::pipeline::plan_to_dir`) and the Brother session driver
 //! (`crate::machine::brother::session::run_job`), with the built-in mock machine
-//! (`crate::mock::MockMachine` on a pseudo-terminal) for machines configured as `port = "mock"`.
+//! (`crate::mock::MockMachine` on a pseudo-terminal) for machines configured as `port = "mock"`,
+//! and the operator-assisted mode (`crate::machine::brother::run_assist`) for `port = "assist"`.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -12,7 +13,8 @@ use tokio::sync::{broadcast, mpsc};
 
 use crate::machine::brother::session::{run_job, KnitJob, KnitOutcome, Timeouts};
 use crate::machine::brother::stream_file::read_needle_stream;
-use crate::machine::control::{KnitEvent, OperatorCommand};
+use crate::machine::brother::{run_assist, DriverError};
+use crate::machine::control::{KnitEvent, LinkState, OperatorCommand};
 use crate::mock::{MockConfig, MockMachine};
 use crate::progress::Progress;
 
@@ -22,6 +24,10 @@ use super::service::Backends;
 
 /// The `port` value that selects the built-in mock machine.
 pub const MOCK_PORT: &str = "mock";
+
+/// The `port` value of a machine knitted by hand without the interface board (assist mode:
+/// the operator sets the needles as each pass's instructions say and sends `step`).
+pub const ASSIST_PORT: &str = "assist";
 
 /// How long the mock machine may take to bring its carriage across a turn mark before the
 /// session stops (the job becomes interrupted and can be resumed).
@@ -76,6 +82,21 @@ impl Knitter for BrotherKnitter {
                 ));
             }
             let stream = read_needle_stream(&needles).map_err(|e| e.to_string())?;
+            if request.machine.port == ASSIST_PORT {
+                let _ = events.send(KnitEvent::Link {
+                    state: LinkState::WaitingForOperator,
+                    detail: "assist mode: set the needles as shown, knit the pass, then step"
+                        .to_string(),
+                });
+                let job = KnitJob {
+                    job_id: request.job_id,
+                    stream,
+                    cursor_path: request.cursor_path,
+                    auto_confirm: request.auto_confirm,
+                    timeouts: Timeouts::default(),
+                };
+                return outcome(run_assist(job, commands, events).await);
+            }
             // The mock lives exactly as long as the session: dropping it closes the pty.
             let mock = if request.machine.port == MOCK_PORT {
                 let config = MockConfig {
@@ -103,16 +124,18 @@ impl Knitter for BrotherKnitter {
                 auto_confirm: request.auto_confirm,
                 timeouts,
             };
-            let outcome = run_job(&port, job, commands, events).await;
+            let result = run_job(&port, job, commands, events).await;
             drop(mock);
-            match outcome {
-                Ok(KnitOutcome::Finished) => Ok(KnitResult::Finished),
-                Ok(KnitOutcome::Cancelled { pass }) => Ok(KnitResult::Cancelled { pass }),
-                Ok(KnitOutcome::Stopped { pass, reason }) => {
-                    Ok(KnitResult::Stopped { pass, reason })
-                }
-                Err(e) => Err(e.to_string()),
-            }
+            outcome(result)
         })
+    }
+}
+
+fn outcome(result: Result<KnitOutcome, DriverError>) -> Result<KnitResult, String> {
+    match result {
+        Ok(KnitOutcome::Finished) => Ok(KnitResult::Finished),
+        Ok(KnitOutcome::Cancelled { pass }) => Ok(KnitResult::Cancelled { pass }),
+        Ok(KnitOutcome::Stopped { pass, reason }) => Ok(KnitResult::Stopped { pass, reason }),
+        Err(e) => Err(e.to_string()),
     }
 }

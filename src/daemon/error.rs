@@ -108,6 +108,28 @@ pub enum DaemonError {
     )]
     NotRunning { id: String },
 
+    #[error("job {id} has no {file}: {reason}")]
+    #[diagnostic(
+        code(knitd::daemon::no_plan_file),
+        help("only planned jobs have one; a design that does not target a Brother machine has no needle stream")
+    )]
+    NoPlanFile {
+        id: String,
+        file: &'static str,
+        reason: String,
+    },
+
+    #[error("job {id}: {path} cannot be used: {reason}")]
+    #[diagnostic(
+        code(knitd::daemon::bad_plan_file),
+        help("the plan folder was changed or damaged after planning; plan the design again")
+    )]
+    BadPlanFile {
+        id: String,
+        path: PathBuf,
+        reason: String,
+    },
+
     #[error("cannot bind the control API on {listen}")]
     #[diagnostic(
         code(knitd::daemon::bind),

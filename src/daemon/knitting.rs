@@ -14,8 +14,10 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::{broadcast, mpsc};
 use tokio::task::JoinHandle;
 
+use crate::machine::brother::Cursor;
 use crate::machine::control::{KnitEvent, LinkState, OperatorCommand};
 
+use super::backends::ASSIST_PORT;
 use super::config::MachineConfig;
 use super::error::DaemonError;
 use super::store::{JobState, Store};
@@ -89,6 +91,29 @@ pub struct MachineView {
     pub detail: String,
     /// The job on the machine now.
     pub job: Option<String>,
+    /// Knitted by hand, course by course (`port = "assist"`): the operator sends `step`.
+    #[serde(default)]
+    pub assist: bool,
+    /// Where the running job stands: the pass on the machine now, or knitted next.
+    #[serde(default)]
+    pub position: Option<KnitPosition>,
+    /// The session waits for the operator to confirm resuming here (after a restart, a
+    /// reconnect or a spoiled pass): `confirm_resume`, or `back`/`jump` to move first.
+    #[serde(default)]
+    pub confirmation: Option<KnitPosition>,
+    /// The link to the machine was lost while knitting and is being re-established: the
+    /// driver's words. `None` while the link is up or no job runs.
+    #[serde(default)]
+    pub lost: Option<String>,
+}
+
+/// A place in a knitting job.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct KnitPosition {
+    pub pass: u32,
+    /// Its knitting-map course, when known (`None` for cast-on, carriage-move and bind-off
+    /// passes, and where the event did not say).
+    pub course: Option<u32>,
 }
 
 struct Slot {
@@ -101,6 +126,88 @@ struct Slot {
     /// request with `confirm_resume` (a command sent before the session asks is not kept).
     confirm_once: bool,
     task: Option<JoinHandle<()>>,
+    watch: SessionWatch,
+}
+
+/// What the hub follows of a running session from its events, for the console.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct SessionWatch {
+    position: Option<KnitPosition>,
+    /// After a move while a line was out: that pass's `pass_done` does not advance.
+    moved_after: Option<u32>,
+    confirmation: Option<KnitPosition>,
+    lost: Option<String>,
+    ended: bool,
+}
+
+impl SessionWatch {
+    /// A session starting at `position` (from the saved cursor).
+    fn starting(position: KnitPosition) -> SessionWatch {
+        SessionWatch {
+            position: Some(position),
+            ..SessionWatch::default()
+        }
+    }
+
+    fn at(&mut self, pass: u32, course: Option<u32>) {
+        self.position = Some(KnitPosition { pass, course });
+    }
+
+    fn follow(&mut self, event: &KnitEvent) {
+        match *event {
+            KnitEvent::PassDone { pass, .. } => {
+                if self.moved_after.take() != Some(pass) {
+                    self.at(pass + 1, None);
+                }
+                self.confirmation = None;
+            }
+            KnitEvent::Moved {
+                pass,
+                course,
+                on_machine,
+            } => {
+                self.at(pass, course);
+                self.moved_after = on_machine;
+            }
+            KnitEvent::NeedsConfirmation { pass, course } => {
+                self.at(pass, course);
+                self.moved_after = None;
+                self.confirmation = Some(KnitPosition { pass, course });
+            }
+            KnitEvent::Instruction { pass, course, .. } => {
+                self.at(pass, course);
+                self.moved_after = None;
+                self.confirmation = None;
+            }
+            KnitEvent::Paused { pass } | KnitEvent::Resumed { pass } => {
+                // While a moved-to pass waits behind the line out, the driver reports the
+                // line out; the place to show is still the target.
+                if self.moved_after.is_none() {
+                    let course = self
+                        .position
+                        .filter(|p| p.pass == pass)
+                        .and_then(|p| p.course);
+                    self.at(pass, course);
+                }
+            }
+            KnitEvent::Link { state, ref detail } => match state {
+                LinkState::Disconnected if !self.ended => {
+                    self.lost = Some(detail.clone());
+                    self.confirmation = None;
+                }
+                LinkState::WaitingForCarriage
+                | LinkState::Knitting
+                | LinkState::Paused
+                | LinkState::WaitingForOperator => self.lost = None,
+                LinkState::Disconnected | LinkState::Connecting => {}
+            },
+            KnitEvent::Finished | KnitEvent::Cancelled { .. } | KnitEvent::Failed { .. } => {
+                self.ended = true;
+                self.lost = None;
+                self.confirmation = None;
+            }
+        }
+    }
 }
 
 /// The machines and their running sessions.
@@ -134,6 +241,7 @@ impl MachineHub {
                         commands: None,
                         confirm_once: false,
                         task: None,
+                        watch: SessionWatch::default(),
                     },
                 )
             })
@@ -166,6 +274,10 @@ impl MachineHub {
                 link: s.link,
                 detail: s.detail.clone(),
                 job: s.job.clone(),
+                assist: s.config.port == ASSIST_PORT,
+                position: s.job.as_ref().and(s.watch.position),
+                confirmation: s.job.as_ref().and(s.watch.confirmation),
+                lost: s.job.as_ref().and(s.watch.lost.clone()),
             })
             .collect()
     }
@@ -224,12 +336,32 @@ impl MachineHub {
             .ok_or_else(|| DaemonError::NoSuchMachine {
                 name: machine.to_string(),
             })?;
+        let cursor_path = self.jobs_dir.join(job_id).join("cursor.json");
+        if job.state == JobState::Done {
+            // Knitting a finished job again is a new piece: from the first pass.
+            match std::fs::remove_file(&cursor_path) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(DaemonError::io("remove", &cursor_path, e)),
+            }
+        }
+        let start = match Cursor::load(&cursor_path) {
+            Ok(Some(c)) => KnitPosition {
+                pass: c.pass,
+                course: c.course,
+            },
+            // A damaged cursor is the driver's to report; the console starts at the top.
+            Ok(None) | Err(_) => KnitPosition {
+                pass: 0,
+                course: None,
+            },
+        };
         self.store.set_knitting(job_id, machine)?;
         let request = KnitRequest {
             job_id: job_id.to_string(),
             machine: slot.config.clone(),
             plan_dir: job.out_dir.clone(),
-            cursor_path: self.jobs_dir.join(job_id).join("cursor.json"),
+            cursor_path,
             auto_confirm,
         };
         let (cmd_tx, cmd_rx) = mpsc::channel(16);
@@ -240,6 +372,7 @@ impl MachineHub {
         slot.job = Some(job_id.clone());
         slot.commands = Some(cmd_tx);
         slot.confirm_once = confirm_once;
+        slot.watch = SessionWatch::starting(start);
         slot.link = LinkState::Connecting;
         slot.detail.clear();
         slot.task = Some(tokio::spawn(hub.run_session(
@@ -288,6 +421,7 @@ impl MachineHub {
             slot.commands = None;
             slot.confirm_once = false;
             slot.task = None;
+            slot.watch = SessionWatch::default();
             slot.link = LinkState::Disconnected;
             slot.detail = reason.unwrap_or_default();
         }
@@ -309,6 +443,28 @@ impl MachineHub {
                 }
                 Err(broadcast::error::RecvError::Closed) => break,
             };
+            let mut answer = None;
+            if let Some(slot) = self.slots().get_mut(&machine) {
+                slot.watch.follow(&event);
+                match &event {
+                    KnitEvent::Link { state, detail } => {
+                        slot.link = *state;
+                        slot.detail = detail.clone();
+                    }
+                    KnitEvent::NeedsConfirmation { .. }
+                        if std::mem::take(&mut slot.confirm_once) =>
+                    {
+                        slot.watch.confirmation = None;
+                        answer = slot.commands.clone();
+                    }
+                    _ => {}
+                }
+            }
+            if let Some(sender) = answer {
+                // The recorder must not wait on the session (which may be waiting for its
+                // event queue): a full command queue means commands are pending.
+                let _ = sender.try_send(OperatorCommand::ConfirmResume);
+            }
             let recorded = match &event {
                 KnitEvent::PassDone { pass, course } => {
                     self.store.set_cursor(&job_id, *pass, *course)
@@ -321,26 +477,6 @@ impl MachineHub {
                     .store
                     .transition(&job_id, &[JobState::Paused], JobState::Knitting)
                     .map(drop),
-                KnitEvent::NeedsConfirmation { .. } => {
-                    let confirm = self.slots().get_mut(&machine).and_then(|slot| {
-                        std::mem::take(&mut slot.confirm_once)
-                            .then(|| slot.commands.clone())
-                            .flatten()
-                    });
-                    if let Some(sender) = confirm {
-                        // The recorder must not wait on the session (which may be waiting for
-                        // its event queue): a full command queue means commands are pending.
-                        let _ = sender.try_send(OperatorCommand::ConfirmResume);
-                    }
-                    Ok(())
-                }
-                KnitEvent::Link { state, detail } => {
-                    if let Some(slot) = self.slots().get_mut(&machine) {
-                        slot.link = *state;
-                        slot.detail = detail.clone();
-                    }
-                    Ok(())
-                }
                 _ => Ok(()),
             };
             if let Err(e) = recorded {
@@ -364,9 +500,18 @@ impl MachineHub {
     ) -> Result<(), DaemonError> {
         let sender = self
             .slots()
-            .values()
+            .values_mut()
             .find(|s| s.job.as_deref() == Some(job_id))
-            .and_then(|s| s.commands.clone());
+            .and_then(|s| {
+                if matches!(
+                    command,
+                    OperatorCommand::ConfirmResume | OperatorCommand::Resume
+                ) {
+                    // Answered; a session that still wants confirmation asks again.
+                    s.watch.confirmation = None;
+                }
+                s.commands.clone()
+            });
         if let Some(sender) = sender {
             return sender
                 .send(command)
@@ -542,6 +687,97 @@ mod tests {
             "job {id} never reached {state}: {:?}",
             store.job(id).unwrap()
         );
+    }
+
+    #[test]
+    fn the_watch_follows_passes_moves_confirmations_and_link_losses() {
+        let at = |pass, course| Some(KnitPosition { pass, course });
+        let mut w = SessionWatch::starting(KnitPosition {
+            pass: 4,
+            course: Some(2),
+        });
+        w.follow(&KnitEvent::PassDone {
+            pass: 4,
+            course: Some(2),
+        });
+        assert_eq!(w.position, at(5, None));
+        // Back while pass 5's line is out: 5 is knitted anyway, then pass 2.
+        w.follow(&KnitEvent::Moved {
+            pass: 2,
+            course: Some(0),
+            on_machine: Some(5),
+        });
+        assert_eq!(w.position, at(2, Some(0)));
+        w.follow(&KnitEvent::Paused { pass: 5 });
+        assert_eq!(w.position, at(2, Some(0)), "the driver names the line out");
+        w.follow(&KnitEvent::PassDone {
+            pass: 5,
+            course: Some(3),
+        });
+        assert_eq!(w.position, at(2, Some(0)));
+        w.follow(&KnitEvent::PassDone {
+            pass: 2,
+            course: Some(0),
+        });
+        assert_eq!(w.position, at(3, None));
+        // A move with nothing out takes effect at once.
+        w.follow(&KnitEvent::Moved {
+            pass: 7,
+            course: Some(5),
+            on_machine: None,
+        });
+        w.follow(&KnitEvent::PassDone {
+            pass: 7,
+            course: Some(5),
+        });
+        assert_eq!(w.position, at(8, None));
+        // The link goes; the banner text stays until the machine is initialised again.
+        w.follow(&KnitEvent::Link {
+            state: LinkState::Disconnected,
+            detail: "link lost".into(),
+        });
+        assert_eq!(w.lost.as_deref(), Some("link lost"));
+        w.follow(&KnitEvent::Link {
+            state: LinkState::Connecting,
+            detail: "opening".into(),
+        });
+        assert!(w.lost.is_some());
+        w.follow(&KnitEvent::Link {
+            state: LinkState::WaitingForCarriage,
+            detail: "initialised".into(),
+        });
+        assert_eq!(w.lost, None);
+        w.follow(&KnitEvent::NeedsConfirmation {
+            pass: 8,
+            course: Some(6),
+        });
+        assert_eq!(w.confirmation, at(8, Some(6)));
+        w.follow(&KnitEvent::PassDone {
+            pass: 8,
+            course: Some(6),
+        });
+        assert_eq!((w.confirmation, w.position), (None, at(9, None)));
+        // The end of the job is not a lost link.
+        w.follow(&KnitEvent::Finished);
+        w.follow(&KnitEvent::Link {
+            state: LinkState::Disconnected,
+            detail: "job finished".into(),
+        });
+        assert_eq!(w.lost, None);
+    }
+
+    #[tokio::test]
+    async fn knitting_a_done_job_again_starts_at_the_first_pass() {
+        let (tmp, store, hub, _rx) = setup(2);
+        let cursor = tmp.path().join("jobs/j-1/cursor.json");
+        std::fs::write(&cursor, "1").unwrap();
+        store.set_state("j-1", JobState::Done).unwrap();
+        hub.start("j-1", "m", false).unwrap();
+        assert!(!cursor.exists(), "the finished job's cursor is gone");
+        assert_eq!(hub.machines()[0].position.map(|p| p.pass), Some(0));
+        hub.command("j-1", OperatorCommand::Step).await.unwrap();
+        hub.command("j-1", OperatorCommand::Step).await.unwrap();
+        wait_state(&store, "j-1", JobState::Done).await;
     }
 
     #[tokio::test]

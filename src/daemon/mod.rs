@@ -1,5 +1,5 @@
 //! The knitd service: design inbox, job store, planning workers, DAT spool to the Shima share,
-//! machine sessions, HTTP control API, systemd integration.
+//! machine sessions, HTTP control API, operator console (a web page), systemd integration.
 //!
 //! Everything here is an edge of the system (files, clock, sockets, serial ports); the design
 //! pipeline and the machine driver are reached through the [`Planner`] and [`Knitter`] traits,
@@ -10,6 +10,7 @@ pub mod api;
 pub mod backends;
 pub mod client;
 pub mod config;
+pub mod console;
 pub mod error;
 pub mod fsutil;
 pub mod inbox;

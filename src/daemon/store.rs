@@ -598,6 +598,22 @@ impl Store {
             .map_err(|e| self.err(e))
     }
 
+    /// Every delivery, oldest first.
+    pub fn deliveries(&self) -> Result<Vec<Delivery>, DaemonError> {
+        let conn = self.conn();
+        let mut stmt = conn
+            .prepare(
+                "SELECT id, job_id, file_name, spool_path, size, checksum, delivered, attempts, \
+                 next_attempt_ms, last_error, delivered_at FROM deliveries ORDER BY id",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map([], delivery_from_row)
+            .map_err(|e| self.err(e))?;
+        rows.collect::<rusqlite::Result<Vec<_>>>()
+            .map_err(|e| self.err(e))
+    }
+
     /// Every delivery of one job.
     pub fn deliveries_of(&self, job_id: &str) -> Result<Vec<Delivery>, DaemonError> {
         let conn = self.conn();
@@ -845,6 +861,10 @@ mod tests {
         assert!(store.pending_deliveries(None).unwrap().is_empty());
         let d = &store.deliveries_of("j-1").unwrap()[0];
         assert!(d.delivered);
+        assert_eq!(
+            store.deliveries().unwrap(),
+            store.deliveries_of("j-1").unwrap()
+        );
         assert_eq!(d.attempts, 2);
     }
 }

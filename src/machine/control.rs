@@ -61,6 +61,14 @@ pub enum KnitEvent {
         course: Option<u32>,
         text: String,
     },
+    /// The operator moved the job (back N courses, jump): pass `pass` (course `course`) is
+    /// knitted next, after `on_machine`, the pass whose line the machine already has (it is
+    /// knitted anyway), if any.
+    Moved {
+        pass: u32,
+        course: Option<u32>,
+        on_machine: Option<u32>,
+    },
     Paused {
         pass: u32,
     },

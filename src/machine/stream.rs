@@ -374,41 +374,78 @@ impl NeedleStream {
             "Row pattern: A = feeder A, B = feeder B, h = hold (E), . = out of work; \
              left (L side) to right.\n",
         );
-        for (i, pass) in self.passes.iter().enumerate() {
-            let what = match self.kind(i) {
-                PassKind::Course(c) => format!("course {c}"),
-                PassKind::CarriageMove => "carriage move".to_string(),
-                PassKind::BindOff => "bind-off".to_string(),
-                PassKind::CastOn => "cast-on".to_string(),
-            };
-            let arrow = match pass.direction {
-                Direction::Right => "→ left to right",
-                Direction::Left => "← right to left",
-            };
-            let rc = match i.checked_sub(CAST_ON_PASSES as usize) {
-                Some(r) => format!("RC {r:03}"),
-                None => "RC ---".to_string(),
-            };
-            out.push_str(&format!("\nPass {} · {what} · {arrow} · {rc}\n", pass.pass));
-            for note in &pass.notes {
+        for entry in (0..self.passes.len()).filter_map(|i| self.sheet_entry(i)) {
+            out.push_str(&format!(
+                "\nPass {} · {} · {} · {}\n",
+                entry.pass, entry.what, entry.direction, entry.row_counter
+            ));
+            for note in &entry.notes {
                 out.push_str(&format!("  ! {note}\n"));
             }
-            let [lo, hi] = pass.working;
-            out.push_str(&format!(
-                "  work {}; hold {}\n",
-                range_name(n, [lo, hi]),
-                if pass.hold.is_empty() {
-                    "none".to_string()
-                } else {
-                    ranges_name(n, &pass.hold)
-                }
-            ));
-            if pass.course.is_some() {
-                out.push_str(&format!("  row  {}\n", row_picture(pass)));
+            out.push_str(&format!("  work {}; hold {}\n", entry.work, entry.hold));
+            if let Some(row) = &entry.row {
+                out.push_str(&format!("  row  {row}\n"));
             }
         }
         out
     }
+
+    /// Pass `index` as the operator sheet gives it (also what the operator console shows);
+    /// `None` past the end.
+    pub fn sheet_entry(&self, index: usize) -> Option<SheetEntry> {
+        let pass = self.passes.get(index)?;
+        let n = self.header.needle_count;
+        let what = match self.kind(index) {
+            PassKind::Course(c) => format!("course {c}"),
+            PassKind::CarriageMove => "carriage move".to_string(),
+            PassKind::BindOff => "bind-off".to_string(),
+            PassKind::CastOn => "cast-on".to_string(),
+        };
+        let direction = match pass.direction {
+            Direction::Right => "→ left to right",
+            Direction::Left => "← right to left",
+        };
+        let row_counter = match index.checked_sub(CAST_ON_PASSES as usize) {
+            Some(r) => format!("RC {r:03}"),
+            None => "RC ---".to_string(),
+        };
+        Some(SheetEntry {
+            pass: pass.pass,
+            course: pass.course,
+            what,
+            direction: direction.to_string(),
+            row_counter,
+            notes: pass.notes.clone(),
+            work: range_name(n, pass.working),
+            hold: if pass.hold.is_empty() {
+                "none".to_string()
+            } else {
+                ranges_name(n, &pass.hold)
+            },
+            row: pass.course.is_some().then(|| row_picture(pass)),
+        })
+    }
+}
+
+/// One pass of the operator sheet (`instructions.txt`), in words.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SheetEntry {
+    pub pass: u32,
+    pub course: Option<u32>,
+    /// `course 12`, `cast-on`, `carriage move` or `bind-off`.
+    pub what: String,
+    /// `→ left to right` or `← right to left`.
+    pub direction: String,
+    /// The row counter before the pass (`RC 012`; `RC ---` during the cast-on).
+    pub row_counter: String,
+    /// What to do before the pass: needles to hold or back to work, yarn changes, levers.
+    pub notes: Vec<String>,
+    /// Working needles by their Brother names, e.g. `L10–R10 (90–109)`.
+    pub work: String,
+    /// Needles in hold (E), or `none`.
+    pub hold: String,
+    /// The row picture (A feeder A, B feeder B, h hold, . out of work), course passes only.
+    pub row: Option<String>,
 }
 
 /// Bytes of one selection line for a bed of `needle_count` needles (25 for 200, 14 for 112).

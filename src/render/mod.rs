@@ -9,7 +9,7 @@
 
 use image::{ImageEncoder, Rgb, RgbImage};
 
-use crate::knitmap::{Direction, KnittingMap, StitchKind, Yarn};
+use crate::knitmap::{CourseRun, Direction, KnittingMap, StitchKind, Yarn};
 
 /// Errors of the picture stage.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]
@@ -91,6 +91,19 @@ fn quad_colour(region: u32, yarn: Yarn) -> Rgb<u8> {
     }
 }
 
+/// The picture row (from the top, in cells) of each course: its knitting position, the first
+/// course at the bottom. Indexed by course; also how the operator console finds a course.
+pub fn picture_rows(courses: u32, course_order: &[CourseRun]) -> Vec<u32> {
+    let h = courses;
+    let mut row = vec![0u32; h as usize];
+    for (k, run) in course_order.iter().enumerate() {
+        if let Some(slot) = row.get_mut(run.course as usize) {
+            *slot = h.saturating_sub(1 + k as u32);
+        }
+    }
+    row
+}
+
 /// The knitting map as PNG bytes.
 pub fn knitting_map_png(map: &KnittingMap, opts: &RenderOptions) -> Result<Vec<u8>, RenderError> {
     knitting_map_png_with_seams(map, opts, &[])
@@ -124,14 +137,12 @@ pub fn knitting_map_png_with_seams(
             limit: opts.max_side_px,
         });
     }
-    // Row of each course in the picture: knitting position, first course at the bottom.
-    let mut row = vec![0u32; h as usize];
+    let row = picture_rows(map.courses, &map.course_order);
     let mut region = vec![0u32; h as usize];
     let mut start_wale = vec![None; h as usize];
-    for (k, run) in map.course_order.iter().enumerate() {
-        if let Some(slot) = row.get_mut(run.course as usize) {
-            *slot = h - 1 - k as u32;
-            region[run.course as usize] = run.yarn_region;
+    for run in &map.course_order {
+        if let Some(slot) = region.get_mut(run.course as usize) {
+            *slot = run.yarn_region;
             start_wale[run.course as usize] = Some(match run.direction {
                 Direction::Right => run.first_wale,
                 Direction::Left => run.last_wale,

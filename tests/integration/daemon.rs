@@ -710,7 +710,7 @@ mod inproc {
 }
 
 /// Helpers for tests that run the real binary.
-mod proc_util {
+pub(crate) mod proc_util {
     use super::*;
     use std::process::{Child, Stdio};
 

@@ -3,6 +3,7 @@
 #[macro_use]
 mod util;
 
+mod console;
 mod daemon;
 mod design;
 mod field;

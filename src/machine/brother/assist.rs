@@ -81,11 +81,21 @@ pub async fn run_assist(
             OperatorCommand::Back { courses } => {
                 pass = plan.back_from(pass, courses);
                 save(pass, false)?;
+                emit(KnitEvent::Moved {
+                    pass,
+                    course: plan.course_of(pass),
+                    on_machine: None,
+                });
             }
             OperatorCommand::Jump { course } => match plan.first_pass_of_course(course) {
                 Some(p) => {
                     pass = p;
                     save(pass, false)?;
+                    emit(KnitEvent::Moved {
+                        pass,
+                        course: plan.course_of(pass),
+                        on_machine: None,
+                    });
                 }
                 None => emit(KnitEvent::Link {
                     state: LinkState::WaitingForOperator,

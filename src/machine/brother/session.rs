@@ -437,6 +437,11 @@ impl Session {
         };
         self.next = target;
         self.save_cursor_now(false).await?;
+        self.emit(KnitEvent::Moved {
+            pass: target,
+            course: self.plan.course_of(target),
+            on_machine: self.serving.map(|s| s.pass),
+        });
         self.link_state(
             self.current_state(),
             format!(
