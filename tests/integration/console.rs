@@ -371,6 +371,25 @@ knitd_test!(console_runs_a_job_on_the_mock_machine, |dir| {
         machine(&get("/v1/machines"), "hand")["position"]["pass"].as_u64(),
         Some(2)
     );
+    // Jump to course 5 (asks first): the page shows that course's first pass.
+    let sleeve_passes = get(&format!("/v1/jobs/{sleeve}/sheet"))["passes"]
+        .as_array()
+        .unwrap()
+        .clone();
+    let course_5 = sleeve_passes.iter().position(|p| p["course"] == 5).unwrap() as u64;
+    browser.type_into("#jump-course", "5");
+    browser.click("#btn-jump");
+    wait(&browser, "the jump question", || {
+        browser.shown("#confirm-yes").then_some(())
+    });
+    assert!(browser.text("#confirm-title").unwrap().contains("course 5"));
+    browser.click("#confirm-yes");
+    wait(&browser, "course 5 after the jump", || {
+        (pass_shown(&browser)? == course_5
+            && browser.text("#course-number")?.trim() == "5"
+            && highlighted(&browser)?.0 == 5)
+            .then_some(())
+    });
     // Cancel asks first; "no" keeps the job.
     browser.click("#btn-cancel");
     wait(&browser, "the cancel question", || {
