@@ -157,6 +157,10 @@ fn default_soft_yarn() -> String {
 /// fewer does not stay in the fabric.
 pub const MIN_LOOPS_BEFORE_RELEASE: u32 = 2;
 
+/// Upper bound of the row and loop counts of `[machine.vbed]` (waste courses, waste rows,
+/// loops before a hook release): a profile asking more is a typing error.
+pub const MAX_SETUP_ROWS: u32 = 200;
+
 impl Default for VBedSettings {
     /// The seed paper's Shima SVR093.
     fn default() -> Self {
@@ -345,6 +349,17 @@ impl MachineCatalog {
                         for c in four {
                             if !v.carriers.contains(&c) {
                                 return Err(invalid(format!("carrier {c} is not in carriers")));
+                            }
+                        }
+                        for (name, value) in [
+                            ("hook_release_loops", v.hook_release_loops),
+                            ("waste_start_courses", v.waste_start_courses),
+                            ("waste_rows", v.waste_rows),
+                        ] {
+                            if value > MAX_SETUP_ROWS {
+                                return Err(invalid(format!(
+                                    "{name} = {value}: at most {MAX_SETUP_ROWS}"
+                                )));
                             }
                         }
                         if v.hook_release_loops < MIN_LOOPS_BEFORE_RELEASE {

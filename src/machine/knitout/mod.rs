@@ -163,6 +163,16 @@ pub enum KnitoutError {
         max: u32,
     },
 
+    #[error("{at}: carrier {carrier} has knitted {knits} loop(s) when its yarn-inserting hook must let go ({why}); a yarn needs {min} before the hook is released, or it pulls out")]
+    #[diagnostic(help("the yarn piece is too short to hold: join it to its neighbour in the knitting map (one-stroke regions) or widen its first courses"))]
+    YarnPieceTooShort {
+        carrier: u8,
+        knits: u32,
+        min: u32,
+        why: String,
+        at: String,
+    },
+
     #[error("knitout line {line}: {message}")]
     #[diagnostic(help("see the knitout specification (textiles-lab.github.io/knitout) for the syntax of each operation"))]
     Parse { line: usize, message: String },

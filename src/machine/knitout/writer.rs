@@ -6,17 +6,23 @@
 //!   stopping mark); `;;Position: Center` asks the back-end to centre the work on the bed;
 //! - the firm and soft yarns each have a carrier (`[machine.vbed]` of the profile), and each
 //!   yarn its stitch number (`x-stitch-number` before its passes);
-//! - cast-on: alternate tucks leftward then rightward, a leftward knit row, the hook released
-//!   after that knit row (never before the yarn has knitted two loops); a rightward row too
-//!   when the first course goes leftward; if the first course has soft stitches, the soft
-//!   carrier comes in on the hook with leftward tucks and is released after its first passes;
+//! - the start, on the first course's needles: the waste carrier comes in on the hook, casts on
+//!   with alternate tucks (leftward, then rightward) and knits `waste_start_courses` rows; each
+//!   garment carrier of the first yarn region comes in on the hook and knits rows of the waste
+//!   section until its hook is released; the draw thread knits one course (more when the
+//!   section is too narrow for its hook to let go) and leaves; the garment's first course then
+//!   knits on the draw-thread loops;
+//! - a yarn-inserting hook is released once its yarn has knitted `hook_release_loops` loops;
+//!   when the program needs the hook free sooner (another carrier comes in, a pass would reach
+//!   the hook, the yarn leaves), it is released early, never before the yarn has knitted
+//!   [`MIN_LOOPS_BEFORE_RELEASE`] loops: a map that would need that is refused;
 //! - each course: one pass per carrier (firm first) in the course's direction over that
 //!   carrier's stitches only (the other carrier's needles are passed without an operation); a
 //!   needle that never held a loop gets a tuck instead of a knit; a carrier on the wrong side
 //!   of its first needle gets a kickback (a miss the other way, a pass of its own) first;
-//! - a carrier enters with `inhook` (the yarn-inserting hook must start leftward: a rightward
-//!   first pass is preceded by leftward tucks); it leaves with `outhook` at the end of its yarn
-//!   region;
+//! - a carrier entering after the start (a new yarn region) comes in with `inhook` (the
+//!   yarn-inserting hook must start leftward: a rightward first pass is preceded by leftward
+//!   tucks); it leaves with `outhook` at the end of its yarn region;
 //! - the end: `outhook` of the garment carriers, rows of waste yarn (the profile's waste
 //!   carrier) over every live needle, `outhook` of the waste carrier, then every needle is
 //!   dropped: the waste holds the last course until it is bound off or linked by hand.
@@ -59,18 +65,22 @@ pub fn from_map(
         hook_slot: None,
         stitch: None,
         position: Default::default(),
+        course: None,
     };
     w.headers();
-    let first = &yarns[map.course_order[0].course as usize];
-    w.cast_on(map, first.contains(&Yarn::Soft));
-    let mut region = map.course_order[0].yarn_region;
+    let first = map.course_order[0];
+    let section: Vec<i32> = (first.first_wale..=first.last_wale)
+        .map(wale_needle)
+        .collect();
+    w.start(&section, &first_passes(map, &yarns, vbed))?;
+    let mut region = first.yarn_region;
     for run in &map.course_order {
         if run.yarn_region != region {
             w.comment(format!(
                 " yarn region {}: the yarns of region {region} leave",
                 run.yarn_region
             ));
-            w.take_out_all();
+            w.take_out_all()?;
             region = run.yarn_region;
         }
         let course_yarns = &yarns[run.course as usize];
@@ -85,6 +95,7 @@ pub fn from_map(
                 max: profile.max_float,
             });
         }
+        w.course = Some(run.course);
         w.comment(format!(
             " course {} ({} wales {}..={}, yarn region {})",
             run.course,
@@ -106,18 +117,19 @@ pub fn from_map(
             else {
                 continue;
             };
-            w.carrier_pass(vbed.carrier(yarn), run.direction, &own[first..=last]);
+            w.carrier_pass(vbed.carrier(yarn), run.direction, &own[first..=last])?;
         }
         for wale in run.first_wale..=run.last_wale {
             w.live[wale_needle(wale) as usize] = true;
         }
     }
+    w.course = None;
     w.comment(" end: carriers out, waste rows, needles dropped".to_string());
-    w.take_out_all();
+    w.take_out_all()?;
     let live: Vec<i32> = (0..w.live.len() as i32)
         .filter(|&n| w.live[n as usize])
         .collect();
-    w.waste_rows(&live);
+    w.waste_rows(&live)?;
     for n in live {
         w.lines.push(Line::Needle {
             kind: NeedleOpKind::Drop,
@@ -127,6 +139,26 @@ pub fn from_map(
         });
     }
     Ok(KnitoutProgram { lines: w.lines })
+}
+
+/// The carriers of the first yarn region, firm first, each with the direction of its first
+/// pass there: they come in during the waste section.
+fn first_passes(
+    map: &KnittingMap,
+    yarns: &[Vec<Yarn>],
+    vbed: &VBedSettings,
+) -> Vec<(u8, Direction)> {
+    let region = map.course_order[0].yarn_region;
+    [Yarn::Firm, Yarn::Soft]
+        .into_iter()
+        .filter_map(|yarn| {
+            map.course_order
+                .iter()
+                .take_while(|r| r.yarn_region == region)
+                .find(|r| yarns[r.course as usize].contains(&yarn))
+                .map(|r| (vbed.carrier(yarn), r.direction))
+        })
+        .collect()
 }
 
 impl VBedSettings {
@@ -154,6 +186,8 @@ struct Writer<'a> {
     stitch: Option<u8>,
     /// Where each carrier is, in half-needles (2n+1 = just right of needle n).
     position: std::collections::BTreeMap<u8, i32>,
+    /// The map course being written (for errors), `None` at the start and the end.
+    course: Option<u32>,
 }
 
 impl Writer<'_> {
@@ -171,13 +205,14 @@ impl Writer<'_> {
             (&format!("Yarn-{}", v.firm_carrier), v.firm_yarn.clone()),
             (&format!("Yarn-{}", v.soft_carrier), v.soft_yarn.clone()),
             (&format!("Yarn-{}", v.waste_carrier), v.waste_yarn.clone()),
+            (&format!("Yarn-{}", v.draw_carrier), v.draw_yarn.clone()),
             ("Position", "Center".to_string()),
         ] {
             self.lines.push(Line::Header(k.to_string(), val));
         }
         self.comment(format!(
-            " knitd: carrier {} firm yarn, carrier {} soft yarn; wale w on needle f(w+1)",
-            v.firm_carrier, v.soft_carrier
+            " knitd: carrier {} firm yarn, carrier {} soft yarn, carrier {} waste yarn, carrier {} draw thread; wale w on needle f(w+1)",
+            v.firm_carrier, v.soft_carrier, v.waste_carrier, v.draw_carrier
         ));
     }
 
@@ -193,10 +228,10 @@ impl Writer<'_> {
         }
     }
 
-    fn op(&mut self, kind: NeedleOpKind, d: Direction, n: i32, c: u8) {
+    fn op(&mut self, kind: NeedleOpKind, d: Direction, n: i32, c: u8) -> Result<(), KnitoutError> {
         if self.hook_slot.is_some_and(|slot| n >= slot) {
-            // The hook would be in the way of this needle: release it first.
-            self.release();
+            // The hook would be in the way of this needle: it must let go first.
+            self.free_hook("a pass reaches the yarn-inserting hook")?;
         }
         let stitch = self.stitch_of(c);
         if self.stitch != Some(stitch) {
@@ -223,17 +258,19 @@ impl Writer<'_> {
                 Direction::Left => 2 * n - 1,
             },
         );
+        Ok(())
     }
 
-    /// `inhook c`: the carrier comes in on the yarn-inserting hook (released first if another
-    /// carrier still holds it).
-    fn inhook(&mut self, c: u8) {
-        self.release();
+    /// `inhook c`: the carrier comes in on the yarn-inserting hook (which another carrier
+    /// still holding it must let go of first).
+    fn inhook(&mut self, c: u8) -> Result<(), KnitoutError> {
+        self.free_hook("another carrier comes in on the yarn-inserting hook")?;
         self.yarn(YarnOp::Inhook(c));
         self.active.push(c);
         self.hooked = Some(c);
         self.hook_knits = 0;
         self.hook_slot = None;
+        Ok(())
     }
 
     /// Releases the hook, if a carrier holds it.
@@ -242,6 +279,27 @@ impl Writer<'_> {
             self.yarn(YarnOp::Releasehook(h));
         }
         self.hook_slot = None;
+    }
+
+    /// Releases the hook because the program needs it free now (`why`), before its yarn may
+    /// have knitted `hook_release_loops` loops; a yarn with fewer than
+    /// [`MIN_LOOPS_BEFORE_RELEASE`] would pull out, so the map is refused then.
+    fn free_hook(&mut self, why: &str) -> Result<(), KnitoutError> {
+        if let Some(carrier) = self.hooked {
+            if self.hook_knits < MIN_LOOPS_BEFORE_RELEASE {
+                return Err(KnitoutError::YarnPieceTooShort {
+                    carrier,
+                    knits: self.hook_knits,
+                    min: MIN_LOOPS_BEFORE_RELEASE,
+                    why: why.to_string(),
+                    at: self
+                        .course
+                        .map_or_else(|| "the start".to_string(), |c| format!("course {c}")),
+                });
+            }
+        }
+        self.release();
+        Ok(())
     }
 
     /// Releases the hook once its carrier has knitted enough loops.
@@ -256,66 +314,101 @@ impl Writer<'_> {
         self.lines.push(Line::Yarn(op));
     }
 
-    /// Cast-on over the first course's needles: alternate tucks leftward then rightward, then
-    /// knit rows until the yarn has knitted enough loops to leave the hook and the carriage is
-    /// on the side the first course starts from. When the first course has soft stitches, the
-    /// soft carrier comes in here too, on the hook, with leftward tucks (the hook must start
-    /// leftward); its first course passes knit and release the hook.
-    fn cast_on(&mut self, map: &KnittingMap, soft_in_first_course: bool) {
-        let first = map.course_order[0];
-        let (lo, hi) = (wale_needle(first.first_wale), wale_needle(first.last_wale));
-        let c = self.vbed.firm_carrier;
-        self.comment(format!(
-            " cast-on on f{lo}..f{hi}: alternate tucks, knit rows"
-        ));
-        self.inhook(c);
-        for n in (lo..=hi).rev().step_by(2) {
-            self.op(NeedleOpKind::Tuck, Direction::Left, n, c);
-        }
-        for n in (lo..=hi).filter(|n| (hi - n) % 2 == 1) {
-            self.op(NeedleOpKind::Tuck, Direction::Right, n, c);
-        }
-        let mut d = Direction::Left;
+    /// Knit rows of carrier `c` over `needles` (ascending), back and forth, starting from the
+    /// side the carrier is on (leftward for a carrier that has not moved yet: the hook starts
+    /// leftward): at least `min_rows`, as many more as its hook needs to let go, and, when
+    /// `end` is given, until a row has gone that way.
+    fn rows(
+        &mut self,
+        c: u8,
+        needles: &[i32],
+        min_rows: u32,
+        end: Option<Direction>,
+    ) -> Result<(), KnitoutError> {
+        let Some(&lo) = needles.first() else {
+            return Ok(());
+        };
+        let mut d = match self.position.get(&c) {
+            Some(&p) if p < 2 * lo => Direction::Right,
+            _ => Direction::Left,
+        };
+        let mut rows = 0;
         loop {
             let order: Vec<i32> = match d {
-                Direction::Left => (lo..=hi).rev().collect(),
-                Direction::Right => (lo..=hi).collect(),
+                Direction::Left => needles.iter().rev().copied().collect(),
+                Direction::Right => needles.to_vec(),
             };
             for n in order {
-                self.op(NeedleOpKind::Knit, d, n, c);
+                self.op(NeedleOpKind::Knit, d, n, c)?;
             }
-            if self.hook_knits >= MIN_LOOPS_BEFORE_RELEASE {
-                self.release();
-            }
-            // The last row goes the other way from the first course.
-            if self.hooked.is_none() && d != first.direction {
-                break;
+            rows += 1;
+            self.release_when_held();
+            if rows >= min_rows && self.hooked != Some(c) && end.is_none_or(|e| e == d) {
+                return Ok(());
             }
             d = d.reversed();
         }
-        if soft_in_first_course {
-            let s = self.vbed.soft_carrier;
-            self.inhook(s);
-            for n in (lo..=hi).rev().step_by(2) {
-                self.op(NeedleOpKind::Tuck, Direction::Left, n, s);
-            }
+    }
+
+    /// The start on `section` (the first course's needles, ascending): the waste section, the
+    /// garment carriers of the first yarn region (`garment`: carrier and direction of its
+    /// first garment pass) brought in on its rows, and the draw thread. The garment's first
+    /// course then knits on the draw-thread loops.
+    fn start(&mut self, section: &[i32], garment: &[(u8, Direction)]) -> Result<(), KnitoutError> {
+        let (Some(&lo), Some(&hi)) = (section.first(), section.last()) else {
+            return Ok(());
+        };
+        let (waste, draw) = (self.vbed.waste_carrier, self.vbed.draw_carrier);
+        self.comment(format!(
+            " start on f{lo}..f{hi}: waste section (carrier {waste}: alternate tucks, {} rows), the garment carriers come in on it, draw thread (carrier {draw})",
+            self.vbed.waste_start_courses
+        ));
+        self.inhook(waste)?;
+        for &n in section.iter().rev().step_by(2) {
+            self.op(NeedleOpKind::Tuck, Direction::Left, n, waste)?;
         }
-        for n in lo..=hi {
+        let between: Vec<i32> = section.iter().rev().skip(1).step_by(2).copied().collect();
+        for &n in between.iter().rev() {
+            self.op(NeedleOpKind::Tuck, Direction::Right, n, waste)?;
+        }
+        self.rows(waste, section, self.vbed.waste_start_courses, None)?;
+        self.take_out(waste)?;
+        for &(c, first_pass) in garment {
+            self.comment(format!(
+                " carrier {c} comes in on the waste section, ready for its first pass ({})",
+                first_pass.symbol()
+            ));
+            self.inhook(c)?;
+            // Its last row goes against its first pass, so that it waits on that pass's side.
+            self.rows(c, section, 1, Some(first_pass.reversed()))?;
+        }
+        self.comment(format!(" draw thread (carrier {draw})"));
+        self.inhook(draw)?;
+        self.rows(draw, section, 1, None)?;
+        self.take_out(draw)?;
+        for &n in section {
             self.live[n as usize] = true;
         }
+        self.comment(" the garment: its first course knits on the draw-thread loops".to_string());
+        Ok(())
     }
 
     /// One carrier's pass over `ops` (needle, own stitch) in pass order, first and last own.
-    fn carrier_pass(&mut self, c: u8, d: Direction, ops: &[(i32, bool)]) {
+    fn carrier_pass(
+        &mut self,
+        c: u8,
+        d: Direction,
+        ops: &[(i32, bool)],
+    ) -> Result<(), KnitoutError> {
         let start = ops[0].0;
         if !self.active.contains(&c) {
-            self.inhook(c);
+            self.inhook(c)?;
             if d == Direction::Right {
                 // The hook must start leftward: tuck every other own needle leftward from the
                 // last one; the pass then knits over the tucks.
                 let own: Vec<i32> = ops.iter().filter(|o| o.1).map(|o| o.0).collect();
                 for &n in own.iter().rev().step_by(2) {
-                    self.op(NeedleOpKind::Tuck, Direction::Left, n, c);
+                    self.op(NeedleOpKind::Tuck, Direction::Left, n, c)?;
                     self.live[n as usize] = true;
                 }
             }
@@ -326,7 +419,7 @@ impl Writer<'_> {
                 Direction::Left => pos < 2 * start,
             };
             if wrong_side {
-                self.op(NeedleOpKind::Miss, d.reversed(), start, c);
+                self.op(NeedleOpKind::Miss, d.reversed(), start, c)?;
             }
         }
         for &(n, own) in ops {
@@ -339,47 +432,42 @@ impl Writer<'_> {
             } else {
                 NeedleOpKind::Tuck
             };
-            self.op(kind, d, n, c);
+            self.op(kind, d, n, c)?;
         }
         self.release_when_held();
+        Ok(())
     }
 
     /// Rows of waste yarn over every live needle, so the last course stays secure once the
     /// needles are dropped: the waste carrier comes in on the hook leftward, is released after
-    /// its first (knitting) row and leaves with `outhook`.
-    fn waste_rows(&mut self, live: &[i32]) {
+    /// it has knitted enough loops and leaves with `outhook`.
+    fn waste_rows(&mut self, live: &[i32]) -> Result<(), KnitoutError> {
         let rows = self.vbed.waste_rows;
         if rows == 0 || live.is_empty() {
-            return;
+            return Ok(());
         }
         let c = self.vbed.waste_carrier;
-        self.inhook(c);
-        for r in 0..rows {
-            let d = if r % 2 == 0 {
-                Direction::Left
-            } else {
-                Direction::Right
-            };
-            let order: Vec<i32> = match d {
-                Direction::Left => live.iter().rev().copied().collect(),
-                Direction::Right => live.to_vec(),
-            };
-            for n in order {
-                self.op(NeedleOpKind::Knit, d, n, c);
-            }
-            if self.hook_knits >= MIN_LOOPS_BEFORE_RELEASE {
-                self.release();
-            }
-        }
-        self.take_out_all();
+        self.inhook(c)?;
+        self.rows(c, live, rows, None)?;
+        self.take_out_all()
     }
 
-    fn take_out_all(&mut self) {
-        self.release();
-        for c in std::mem::take(&mut self.active) {
-            self.yarn(YarnOp::Outhook(c));
-            self.position.remove(&c);
+    /// `outhook c` (its hook let go first).
+    fn take_out(&mut self, c: u8) -> Result<(), KnitoutError> {
+        if self.hooked == Some(c) {
+            self.free_hook("its yarn leaves")?;
         }
+        self.yarn(YarnOp::Outhook(c));
+        self.active.retain(|&a| a != c);
+        self.position.remove(&c);
+        Ok(())
+    }
+
+    fn take_out_all(&mut self) -> Result<(), KnitoutError> {
+        for c in self.active.clone() {
+            self.take_out(c)?;
+        }
+        Ok(())
     }
 }
 
@@ -431,21 +519,26 @@ mod tests {
         }
     }
 
-    #[test]
-    fn each_course_is_one_pass_per_carrier_over_its_own_needles() {
-        let map = synthetic::rectangle(8, 2, synthetic::birdseye);
-        let prog = program(&map);
-        let passes: Vec<CarriagePass> = steps(&prog)
+    /// The passes of a program after the start (after the draw thread leaves).
+    fn garment_passes(prog: &KnitoutProgram) -> Vec<CarriagePass> {
+        let draw = svr().1.draw_carrier;
+        steps(prog)
             .unwrap()
             .into_iter()
+            .skip_while(|s| *s != Step::Yarn(YarnOp::Outhook(draw)))
             .filter_map(|s| match s {
                 Step::Pass(p) => Some(p),
                 Step::Yarn(_) => None,
             })
-            .collect();
-        // Cast-on: 2 firm tuck passes, 1 firm knit pass, 1 soft tuck pass (course 0 has soft
-        // stitches); then course 0 (+): firm, soft.
-        let course0: Vec<_> = passes[4..6].to_vec();
+            .collect()
+    }
+
+    #[test]
+    fn each_course_is_one_pass_per_carrier_over_its_own_needles() {
+        let map = synthetic::rectangle(8, 2, synthetic::birdseye);
+        let prog = program(&map);
+        // Course 0 (+): firm, then soft.
+        let course0: Vec<_> = garment_passes(&prog)[..2].to_vec();
         assert_eq!(course0[0].carriers, vec![3]);
         assert_eq!(course0[0].direction, Direction::Right);
         let knit_needles = |p: &CarriagePass| -> Vec<i32> {
@@ -462,6 +555,68 @@ mod tests {
             .ops
             .iter()
             .all(|o| o.1.number >= 2 && o.1.number <= 8));
+    }
+
+    #[test]
+    fn the_start_is_waste_then_the_garment_carriers_then_the_draw_thread() {
+        let (_, v) = svr();
+        let map = synthetic::rectangle(10, 3, synthetic::birdseye);
+        let prog = program(&map);
+        let yarn_ops: Vec<YarnOp> = prog
+            .lines
+            .iter()
+            .filter_map(|l| match l {
+                Line::Yarn(op) => Some(*op),
+                _ => None,
+            })
+            .collect();
+        let (w, d, f, s) = (v.waste_carrier, v.draw_carrier, v.firm_carrier, v.soft_carrier);
+        assert_eq!(
+            yarn_ops[..10],
+            [
+                YarnOp::Inhook(w),
+                YarnOp::Releasehook(w),
+                YarnOp::Outhook(w),
+                YarnOp::Inhook(f),
+                YarnOp::Releasehook(f),
+                YarnOp::Inhook(s),
+                YarnOp::Releasehook(s),
+                YarnOp::Inhook(d),
+                YarnOp::Releasehook(d),
+                YarnOp::Outhook(d),
+            ]
+        );
+        // The waste carrier casts on with two tuck passes, then knits its rows.
+        let passes: Vec<CarriagePass> = steps(&prog)
+            .unwrap()
+            .into_iter()
+            .filter_map(|s| match s {
+                Step::Pass(p) => Some(p),
+                Step::Yarn(_) => None,
+            })
+            .collect();
+        let waste: Vec<&CarriagePass> = passes.iter().take_while(|p| p.carriers == [w]).collect();
+        assert!(waste[..2]
+            .iter()
+            .all(|p| p.ops.iter().all(|o| o.0 == NeedleOpKind::Tuck)));
+        assert_eq!(waste.len() as u32, 2 + v.waste_start_courses);
+        // The garment's first course knits every needle of the section: the draw-thread loops.
+        let first = &garment_passes(&prog)[0];
+        assert!(first.ops.iter().all(|o| o.0 == NeedleOpKind::Knit));
+        // Every hook held its yarn for the profile's loops.
+        let report = validate(&prog, 11).unwrap();
+        assert!(report.fewest_loops_at_release >= Some(v.hook_release_loops));
+    }
+
+    #[test]
+    fn a_narrow_start_knits_rows_until_each_hook_can_let_go() {
+        let (_, v) = svr();
+        // One soft stitch in the whole garment: its yarn still knits its loops in the waste
+        // section before its hook lets go.
+        let map = synthetic::rectangle(2, 1, |_, w| if w == 0 { Yarn::Soft } else { Yarn::Firm });
+        let prog = program(&map);
+        let report = validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+        assert!(report.fewest_loops_at_release >= Some(v.hook_release_loops));
     }
 
     #[test]
