@@ -12,6 +12,7 @@
 #![forbid(unsafe_code)]
 
 pub mod atomic;
+pub mod body;
 pub mod cli;
 pub mod compensate;
 pub mod courses;

@@ -23,6 +23,7 @@ use crate::field::{self, CutReport, FieldError, PreparedField};
 use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::machine::outputs::{self, OutputError, OutputFile};
 use crate::machine::profile::{MachineCatalog, ProfileError};
+use crate::mesh::seam::{edges_along, Seam};
 use crate::mesh::{self, Adjacency, TriMesh};
 use crate::progress::Progress;
 use crate::render::{self, RenderError, RenderOptions};
@@ -406,6 +407,8 @@ pub struct Plan {
     pub report: PlanReport,
     /// Machine programs named by the design's targets (`needles.jsonl`, `program.k`, …).
     pub machine_files: Vec<OutputFile>,
+    /// Stitch-mesh edges along the garment's seams (a tube's cut), drawn on the map picture.
+    pub garment_seam_edges: Vec<[u32; 2]>,
 }
 
 /// `report.json`.
@@ -429,6 +432,11 @@ pub struct GarmentReport {
     pub stitch_height_mm: f64,
     /// Triangles per material level (0 firm, 1 medium, 2 soft).
     pub triangles_per_level: Vec<usize>,
+    /// The seams a tube was opened along (`[garment] cut`), in the vertex numbers of the
+    /// garment as given; empty for a garment that is a disk.
+    pub seams: Vec<Seam>,
+    /// Stitch-mesh edges along those seams (marked on `knitting_map.png`).
+    pub seam_stitch_edges: usize,
 }
 
 /// Runs the whole pipeline on a loaded design.
@@ -481,6 +489,7 @@ pub fn plan(
     progress.finish_stage("machine", seconds);
     timings.insert("machine".into(), seconds);
 
+    let garment_seam_edges = garment_seam_edges(design, &surface);
     let mut triangles_per_level = vec![0usize; MAX_LEVEL as usize + 1];
     for &l in &triangle_levels {
         if let Some(n) = triangles_per_level.get_mut(l as usize) {
@@ -497,6 +506,8 @@ pub fn plan(
             stitch_width_mm: k.stitch_width_mm,
             stitch_height_mm: k.stitch_height_mm,
             triangles_per_level,
+            seams: design.seams.clone(),
+            seam_stitch_edges: garment_seam_edges.len(),
         },
         surface: surface.report.clone(),
         timings,
@@ -506,7 +517,44 @@ pub fn plan(
         surface,
         report,
         machine_files,
+        garment_seam_edges,
     })
+}
+
+/// The boundary edges of the stitch mesh that lie along the garment's seams on M̃ (both sides of
+/// each seam: the seam's vertices keep their numbers through the cuts and M̃).
+fn garment_seam_edges(design: &Design, surface: &SurfacePlan) -> Vec<[u32; 2]> {
+    if design.seams.is_empty() {
+        return Vec::new();
+    }
+    let positions = &surface.mesh_tilde.positions;
+    let polylines: Vec<Vec<nalgebra::Vector3<f64>>> = design
+        .seams
+        .iter()
+        .flat_map(|seam| seam.sides.iter())
+        .map(|side| {
+            side.iter()
+                .filter_map(|&v| positions.get(v as usize).copied())
+                .collect()
+        })
+        .collect();
+    let mut edges: Vec<[u32; 2]> = surface
+        .stitch_mesh
+        .faces
+        .iter()
+        .flat_map(|f| (0..f.len()).map(move |k| (f[k], f[(k + 1) % f.len()])))
+        .map(|(a, b)| if a < b { [a, b] } else { [b, a] })
+        .collect();
+    edges.sort_unstable();
+    // Boundary edges: used by one stitch only.
+    let boundary: Vec<[u32; 2]> = edges
+        .chunk_by(|a, b| a == b)
+        .filter(|run| run.len() == 1)
+        .map(|run| run[0])
+        .collect();
+    let k = &design.knitting;
+    let tolerance = 0.05 * k.stitch_width_mm.min(k.stitch_height_mm);
+    edges_along(&surface.stitch_mesh.vertices, boundary, &polylines, tolerance)
 }
 
 /// The float limit: the smallest `max_float` of the machines the design targets.
@@ -567,10 +615,11 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
         },
         OutputFile {
             name: "knitting_map.png".into(),
-            bytes: render::knitting_map_png_with_seams(
+            bytes: render::knitting_map_png_with_marks(
                 &plan.surface.map,
                 &RenderOptions::default(),
                 &plan.surface.report.tiling.seam_edges,
+                &plan.garment_seam_edges,
             )?,
         },
         OutputFile {

@@ -86,7 +86,7 @@ pub enum DesignError {
     )]
     #[diagnostic(
         code(knitd::design::not_a_disk),
-        help("cut the garment into panels (e.g. along side seams) so each piece opens flat like a sheet; each panel is its own design")
+        help("a tube (a sleeve, a legging) opens along a seam: add `cut = \"auto\"` (or a vertex chain from one boundary loop to another) to [garment]; other shapes need cutting into panels, each its own design")
     )]
     NotADisk {
         path: PathBuf,

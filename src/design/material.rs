@@ -1,7 +1,8 @@
 //! The material distribution: a material level (0 firm, 1 medium, 2 soft) per garment triangle.
 //!
-//! For now the design paints it (`[material]` in `design.toml`); the inverse-design stage will
-//! later produce the same per-triangle levels by simulation.
+//! The design paints it (`[material]` in `design.toml`), or the inverse design of `[elastic]`
+//! computes it by simulation (paper §3.1); there the painted regions stay fixed. The region
+//! selectors (sphere, box, faces, group) are shared with the sliding region Ω of `[elastic]`.
 
 use serde::{Deserialize, Serialize};
 
@@ -45,6 +46,29 @@ pub struct BoxRegion {
     pub max: [f64; 3],
 }
 
+/// A region without a level (`[[elastic.sliding_region]]`): exactly one selector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Region {
+    #[serde(default)]
+    pub sphere: Option<Sphere>,
+    #[serde(default)]
+    pub r#box: Option<BoxRegion>,
+    #[serde(default)]
+    pub faces: Option<Vec<u32>>,
+    #[serde(default)]
+    pub group: Option<String>,
+}
+
+/// The one selector of a region, checked.
+#[derive(Debug, Clone, Copy)]
+enum Selector<'a> {
+    Sphere(&'a Sphere),
+    Box(&'a BoxRegion),
+    Faces(&'a [u32]),
+    Group(&'a str),
+}
+
 use crate::mesh::TriMesh;
 
 /// The highest material level (0 firm, 1 medium, 2 soft).
@@ -61,37 +85,44 @@ pub enum MaterialError {
     #[diagnostic(help("material levels are 0 firm, 1 medium, 2 soft"))]
     LevelOutOfRange { region: usize, level: u8, max: u8 },
 
-    #[error("[[material.region]] #{region} has {count} selectors ({names}); it needs exactly one")]
+    #[error("[[{table}]] #{region} has {count} selectors ({names}); it needs exactly one")]
     #[diagnostic(help(
         "give one of sphere = {{..}}, box = {{..}}, faces = [..] or group = \"..\" per region; use several regions to combine"
     ))]
     SelectorCount {
+        table: &'static str,
         region: usize,
         count: usize,
         names: String,
     },
 
-    #[error("[[material.region]] #{region}: face {face} is out of range (the mesh has {triangles} triangles)")]
+    #[error("[[{table}]] #{region}: face {face} is out of range (the mesh has {triangles} triangles)")]
     #[diagnostic(help("face indices count triangles from 0 in the order of the OBJ file"))]
     FaceOutOfRange {
+        table: &'static str,
         region: usize,
         face: u32,
         triangles: usize,
     },
 
-    #[error("[[material.region]] #{region}: the mesh has no group `{group}`{}", known_groups(.known))]
+    #[error("[[{table}]] #{region}: the mesh has no group `{group}`{}", known_groups(.known))]
     #[diagnostic(help("group names come from the OBJ's `g`/`o` lines and are case-sensitive"))]
     UnknownGroup {
+        table: &'static str,
         region: usize,
         group: String,
         known: Vec<String>,
     },
 
-    #[error("[[material.region]] #{region}: {what}")]
+    #[error("[[{table}]] #{region}: {what}")]
     #[diagnostic(help(
         "a sphere needs a positive finite radius; a box needs min ≤ max on every axis"
     ))]
-    BadShape { region: usize, what: String },
+    BadShape {
+        table: &'static str,
+        region: usize,
+        what: String,
+    },
 }
 
 fn known_groups(known: &[String]) -> String {
@@ -102,23 +133,187 @@ fn known_groups(known: &[String]) -> String {
     }
 }
 
-impl MaterialRegion {
-    fn selector_names(&self) -> Vec<&'static str> {
-        let mut names = Vec::new();
-        if self.sphere.is_some() {
-            names.push("sphere");
-        }
-        if self.r#box.is_some() {
-            names.push("box");
-        }
-        if self.faces.is_some() {
-            names.push("faces");
-        }
-        if self.group.is_some() {
-            names.push("group");
-        }
-        names
+/// The table name used in messages about material regions.
+const MATERIAL_TABLE: &str = "material.region";
+
+/// The selectors a region names, in a fixed order.
+fn selectors<'a>(
+    sphere: &'a Option<Sphere>,
+    r#box: &'a Option<BoxRegion>,
+    faces: &'a Option<Vec<u32>>,
+    group: &'a Option<String>,
+) -> Vec<(&'static str, Selector<'a>)> {
+    let mut found = Vec::new();
+    if let Some(s) = sphere {
+        found.push(("sphere", Selector::Sphere(s)));
     }
+    if let Some(b) = r#box {
+        found.push(("box", Selector::Box(b)));
+    }
+    if let Some(f) = faces {
+        found.push(("faces", Selector::Faces(f)));
+    }
+    if let Some(g) = group {
+        found.push(("group", Selector::Group(g)));
+    }
+    found
+}
+
+/// Exactly one selector, with a sound shape.
+fn one_selector<'a>(
+    table: &'static str,
+    region: usize,
+    found: Vec<(&'static str, Selector<'a>)>,
+) -> Result<Selector<'a>, MaterialError> {
+    if found.len() != 1 {
+        return Err(MaterialError::SelectorCount {
+            table,
+            region,
+            count: found.len(),
+            names: if found.is_empty() {
+                "none".to_string()
+            } else {
+                found.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+            },
+        });
+    }
+    let selector = found[0].1;
+    match selector {
+        Selector::Sphere(s) => {
+            let finite = s.center.iter().all(|c| c.is_finite());
+            if !(finite && s.radius_mm.is_finite() && s.radius_mm > 0.0) {
+                return Err(MaterialError::BadShape {
+                    table,
+                    region,
+                    what: format!(
+                        "sphere center {:?} radius {} mm is not a sphere",
+                        s.center, s.radius_mm
+                    ),
+                });
+            }
+        }
+        Selector::Box(b) => {
+            let ok = (0..3)
+                .all(|a| b.min[a].is_finite() && b.max[a].is_finite() && b.min[a] <= b.max[a]);
+            if !ok {
+                return Err(MaterialError::BadShape {
+                    table,
+                    region,
+                    what: format!("box min {:?} max {:?} is empty or not finite", b.min, b.max),
+                });
+            }
+        }
+        Selector::Faces(_) | Selector::Group(_) => {}
+    }
+    Ok(selector)
+}
+
+/// The triangles of `mesh` a selector picks (in increasing order). Spheres and boxes select a
+/// triangle by its centroid.
+fn select(
+    mesh: &TriMesh,
+    table: &'static str,
+    region: usize,
+    selector: Selector<'_>,
+) -> Result<Vec<usize>, MaterialError> {
+    let n = mesh.triangle_count();
+    let centroid = |t: usize| {
+        let [a, b, c] = mesh.corners(t);
+        (a + b + c) / 3.0
+    };
+    Ok(match selector {
+        Selector::Sphere(s) => {
+            let center = nalgebra::Vector3::from(s.center);
+            (0..n)
+                .filter(|&t| (centroid(t) - center).norm() <= s.radius_mm)
+                .collect()
+        }
+        Selector::Box(b) => (0..n)
+            .filter(|&t| {
+                let c = centroid(t);
+                (0..3).all(|a| b.min[a] <= c[a] && c[a] <= b.max[a])
+            })
+            .collect(),
+        Selector::Faces(faces) => {
+            let mut picked = Vec::with_capacity(faces.len());
+            for &face in faces {
+                if face as usize >= n {
+                    return Err(MaterialError::FaceOutOfRange {
+                        table,
+                        region,
+                        face,
+                        triangles: n,
+                    });
+                }
+                picked.push(face as usize);
+            }
+            picked.sort_unstable();
+            picked.dedup();
+            picked
+        }
+        Selector::Group(group) => {
+            let g = mesh
+                .group_names
+                .iter()
+                .position(|name| name == group)
+                .ok_or_else(|| MaterialError::UnknownGroup {
+                    table,
+                    region,
+                    group: group.to_string(),
+                    known: mesh.group_names.clone(),
+                })?;
+            mesh.face_groups
+                .iter()
+                .enumerate()
+                .filter(|(_, &fg)| fg as usize == g)
+                .map(|(t, _)| t)
+                .collect()
+        }
+    })
+}
+
+impl MaterialRegion {
+    fn selector(&self, region: usize) -> Result<Selector<'_>, MaterialError> {
+        one_selector(
+            MATERIAL_TABLE,
+            region,
+            selectors(&self.sphere, &self.r#box, &self.faces, &self.group),
+        )
+    }
+}
+
+impl Region {
+    /// Checks the region without a mesh (`table` names it in messages, `region` counts from 1).
+    pub fn validate(&self, table: &'static str, region: usize) -> Result<(), MaterialError> {
+        self.selector(table, region).map(|_| ())
+    }
+
+    fn selector(&self, table: &'static str, region: usize) -> Result<Selector<'_>, MaterialError> {
+        one_selector(
+            table,
+            region,
+            selectors(&self.sphere, &self.r#box, &self.faces, &self.group),
+        )
+    }
+}
+
+/// The triangles of `mesh` covered by any of `regions` (per triangle); all of them when
+/// `regions` is empty.
+pub fn covered_triangles(
+    mesh: &TriMesh,
+    table: &'static str,
+    regions: &[Region],
+) -> Result<Vec<bool>, MaterialError> {
+    if regions.is_empty() {
+        return Ok(vec![true; mesh.triangle_count()]);
+    }
+    let mut covered = vec![false; mesh.triangle_count()];
+    for (k, r) in regions.iter().enumerate() {
+        for t in select(mesh, table, k + 1, r.selector(table, k + 1)?)? {
+            covered[t] = true;
+        }
+    }
+    Ok(covered)
 }
 
 impl MaterialSpec {
@@ -148,40 +343,7 @@ impl MaterialSpec {
                     max: MAX_LEVEL,
                 });
             }
-            let names = r.selector_names();
-            if names.len() != 1 {
-                return Err(MaterialError::SelectorCount {
-                    region,
-                    count: names.len(),
-                    names: if names.is_empty() {
-                        "none".to_string()
-                    } else {
-                        names.join(", ")
-                    },
-                });
-            }
-            if let Some(s) = &r.sphere {
-                let finite = s.center.iter().all(|c| c.is_finite());
-                if !(finite && s.radius_mm.is_finite() && s.radius_mm > 0.0) {
-                    return Err(MaterialError::BadShape {
-                        region,
-                        what: format!(
-                            "sphere center {:?} radius {} mm is not a sphere",
-                            s.center, s.radius_mm
-                        ),
-                    });
-                }
-            }
-            if let Some(b) = &r.r#box {
-                let ok = (0..3)
-                    .all(|a| b.min[a].is_finite() && b.max[a].is_finite() && b.min[a] <= b.max[a]);
-                if !ok {
-                    return Err(MaterialError::BadShape {
-                        region,
-                        what: format!("box min {:?} max {:?} is empty or not finite", b.min, b.max),
-                    });
-                }
-            }
+            r.selector(region)?;
         }
         Ok(())
     }
@@ -190,56 +352,22 @@ impl MaterialSpec {
     /// order painting the triangles it selects (later regions win). Spheres and boxes select a
     /// triangle by its centroid.
     pub fn levels(&self, mesh: &TriMesh) -> Result<Vec<u8>, MaterialError> {
+        Ok(self
+            .painted(mesh)?
+            .into_iter()
+            .map(|l| l.unwrap_or(self.default_level))
+            .collect())
+    }
+
+    /// Per triangle, the level of the last region covering it (`None`: no region does). With
+    /// `[elastic]` these are the fixed triangles.
+    pub fn painted(&self, mesh: &TriMesh) -> Result<Vec<Option<u8>>, MaterialError> {
         self.validate()?;
-        let n = mesh.triangle_count();
-        let mut levels = vec![self.default_level; n];
-        let centroid = |t: usize| {
-            let [a, b, c] = mesh.corners(t);
-            (a + b + c) / 3.0
-        };
+        let mut levels = vec![None; mesh.triangle_count()];
         for (k, r) in self.regions.iter().enumerate() {
             let region = k + 1;
-            if let Some(s) = &r.sphere {
-                let center = nalgebra::Vector3::from(s.center);
-                for (t, level) in levels.iter_mut().enumerate() {
-                    if (centroid(t) - center).norm() <= s.radius_mm {
-                        *level = r.level;
-                    }
-                }
-            } else if let Some(b) = &r.r#box {
-                for (t, level) in levels.iter_mut().enumerate() {
-                    let c = centroid(t);
-                    if (0..3).all(|a| b.min[a] <= c[a] && c[a] <= b.max[a]) {
-                        *level = r.level;
-                    }
-                }
-            } else if let Some(faces) = &r.faces {
-                for &face in faces {
-                    let slot =
-                        levels
-                            .get_mut(face as usize)
-                            .ok_or(MaterialError::FaceOutOfRange {
-                                region,
-                                face,
-                                triangles: n,
-                            })?;
-                    *slot = r.level;
-                }
-            } else if let Some(group) = &r.group {
-                let g = mesh
-                    .group_names
-                    .iter()
-                    .position(|name| name == group)
-                    .ok_or_else(|| MaterialError::UnknownGroup {
-                        region,
-                        group: group.clone(),
-                        known: mesh.group_names.clone(),
-                    })?;
-                for (level, &fg) in levels.iter_mut().zip(&mesh.face_groups) {
-                    if fg as usize == g {
-                        *level = r.level;
-                    }
-                }
+            for t in select(mesh, MATERIAL_TABLE, region, r.selector(region)?)? {
+                levels[t] = Some(r.level);
             }
         }
         Ok(levels)

@@ -4,6 +4,8 @@
 //! every rejection is one sentence naming the file and the place (see [`DesignError`]). What comes
 //! out, a [`Design`], is plain data the pure pipeline stages can trust.
 
+mod body;
+pub mod elastic;
 mod error;
 pub mod material;
 mod paths;
@@ -19,9 +21,11 @@ pub use paths::{resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
 use crate::compensate::CompensateOptions;
 use crate::field::FieldSource;
 use crate::machine::stream::Placement;
+use crate::mesh::seam::Seam;
 use crate::mesh::TriMesh;
 use crate::tiling::patterns::PatternOverride;
 use crate::tiling::SeamMode;
+use elastic::{ElasticDesign, ElasticFile};
 use material::MaterialSpec;
 
 /// The file name of a design's description inside its bundle.
@@ -33,7 +37,18 @@ pub struct Design {
     pub name: String,
     /// The bundle folder the design was loaded from.
     pub dir: PathBuf,
+    /// The surface that is knitted: the garment as given, opened along its seams (`[garment]
+    /// cut`) when it is a tube. A topological disk.
     pub garment: TriMesh,
+    /// The garment as worn (a tube keeps its seam closed): what the body simulation dresses.
+    /// Same triangles as `garment` in the same order; `garment` only has more vertices.
+    pub worn: TriMesh,
+    /// For each vertex of `garment`, its vertex in `worn`.
+    pub worn_vertex: Vec<u32>,
+    /// The seams `garment` was opened along (empty for a garment that is already a disk).
+    pub seams: Vec<Seam>,
+    /// `[elastic]`: the body motion the material levels are designed for.
+    pub elastic: Option<ElasticDesign>,
     pub knitting: KnittingSettings,
     pub material: MaterialSpec,
     /// `[patterns]`: overrides merged over the pattern library (see `docs/patterns.md`).
@@ -136,6 +151,8 @@ struct DesignFile {
     compensation: CompensateOptions,
     #[serde(default)]
     machine: MachineSettings,
+    #[serde(default)]
+    elastic: Option<ElasticFile>,
 }
 
 /// Loads a design from its bundle folder or from the path of its `design.toml`.
@@ -168,15 +185,36 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
     })?;
     let file: DesignFile = parse_toml(&toml_path, &text)?;
     check_name(&toml_path, &file.name)?;
-    let garment = garment::build(&toml_path, &dir, &file.garment)?;
+    let builtin = match &file.elastic {
+        Some(e) => e
+            .builtin_body(&toml_path)?
+            .map(|body| (body, e.fit_offset_mm())),
+        None => None,
+    };
+    let built = garment::build(
+        &toml_path,
+        &dir,
+        &file.garment,
+        builtin.as_ref().map(|(b, o)| (b, *o)),
+    )?;
+    let garment = built.opened.mesh;
     validate::stitch_sizes(&toml_path, &garment, &file.knitting)?;
     validate::source_on_surface(&toml_path, &garment, &file.knitting.source)?;
     validate::material(&toml_path, &garment, &file.material)?;
     validate::targets(&toml_path, &file.machine)?;
+    let elastic = file
+        .elastic
+        .as_ref()
+        .map(|e| e.build(&toml_path, &dir, &built.worn, &file.material))
+        .transpose()?;
     Ok(Design {
         name: file.name,
         dir,
         garment,
+        worn: built.worn,
+        worn_vertex: built.opened.origin,
+        seams: built.opened.seams,
+        elastic,
         knitting: file.knitting,
         material: file.material,
         pattern_overrides: file.patterns,

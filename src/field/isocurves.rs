@@ -4,6 +4,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
+use crate::mesh::path::shortest_edge_path;
 use crate::mesh::{Adjacency, TriMesh, NO_FACE};
 
 /// Number of closed curves in the isocurve `F = level`: components of the edges it crosses that
@@ -164,48 +165,8 @@ pub fn shortest_path_to_boundary(
     boundary: &[bool],
     start: u32,
 ) -> Option<Vec<u32>> {
-    #[derive(PartialEq)]
-    struct Item(f64, u32);
-    impl Eq for Item {}
-    impl PartialOrd for Item {
-        fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-            Some(self.cmp(other))
-        }
+    if boundary[start as usize] {
+        return Some(vec![start]);
     }
-    impl Ord for Item {
-        // Reversed: the heap pops the smallest distance (then the smallest index).
-        fn cmp(&self, other: &Self) -> Ordering {
-            other.0.total_cmp(&self.0).then(other.1.cmp(&self.1))
-        }
-    }
-    let n = mesh.vertex_count();
-    let mut dist = vec![f64::INFINITY; n];
-    let mut prev = vec![u32::MAX; n];
-    let mut heap = BinaryHeap::new();
-    dist[start as usize] = 0.0;
-    heap.push(Item(0.0, start));
-    while let Some(Item(d, v)) = heap.pop() {
-        if d > dist[v as usize] {
-            continue;
-        }
-        if boundary[v as usize] {
-            let mut path = vec![v];
-            let mut u = v;
-            while u != start {
-                u = prev[u as usize];
-                path.push(u);
-            }
-            path.reverse();
-            return Some(path);
-        }
-        for w in adjacency.neighbours(v) {
-            let nd = d + (mesh.positions[w as usize] - mesh.positions[v as usize]).norm();
-            if nd < dist[w as usize] {
-                dist[w as usize] = nd;
-                prev[w as usize] = v;
-                heap.push(Item(nd, w));
-            }
-        }
-    }
-    None
+    shortest_edge_path(mesh, adjacency, &[start], |v| boundary[v as usize], |_| true)
 }

@@ -4,6 +4,9 @@
 //! is slit open by giving the faces on its left side their own copies of the path's vertices.
 //! The first vertex (the slit's tip) stays one vertex; the last (on the boundary) is split too,
 //! otherwise two fans would touch there.
+//!
+//! Also used to open a tube (a sleeve, a legging) along a seam that joins two boundary loops
+//! ([`cut_across`]); there both ends are split.
 
 use super::{Adjacency, MeshError, TriMesh, NO_FACE};
 
@@ -49,6 +52,70 @@ pub fn cut_along_path(
             });
         }
     }
+    split_along(mesh, adjacency, path, 1)
+}
+
+/// Cuts `mesh` along `path` from one boundary loop to another (a seam that opens a tube): the
+/// first and last vertices must lie on two different boundary loops, those between must be
+/// interior, and no vertex may repeat. Every path vertex is split, so the two loops and the
+/// two sides of the path become one boundary loop. The copies are appended in path order.
+pub fn cut_across(
+    mesh: &TriMesh,
+    adjacency: &Adjacency,
+    path: &[u32],
+) -> Result<CutMesh, MeshError> {
+    let invalid = |reason: String| Err(MeshError::InvalidSeam { reason });
+    if path.len() < 2 {
+        return invalid(format!(
+            "the chain has {} vertices, at least 2 needed",
+            path.len()
+        ));
+    }
+    let n = mesh.vertex_count();
+    let mut on_path = vec![false; n];
+    for (i, &v) in path.iter().enumerate() {
+        if v as usize >= n {
+            return invalid(format!(
+                "vertex {v} does not exist (the mesh has {n} vertices)"
+            ));
+        }
+        if on_path[v as usize] {
+            return invalid(format!("vertex {v} appears twice (position {i})"));
+        }
+        on_path[v as usize] = true;
+        let end = i == 0 || i + 1 == path.len();
+        if adjacency.is_boundary_vertex(v) != end {
+            return invalid(if end {
+                format!("its end vertex {v} is not on a boundary loop")
+            } else {
+                format!("vertex {v} (position {i}) is on a boundary loop before the chain's end")
+            });
+        }
+    }
+    let loops = adjacency.boundary_loops(mesh);
+    let loop_of = |v: u32| loops.iter().position(|l| l.contains(&v));
+    let (first, last) = (path[0], path[path.len() - 1]);
+    if loop_of(first) == loop_of(last) {
+        return invalid(format!(
+            "it starts and ends on the same boundary loop (vertices {first} and {last}), so it does not join two loops"
+        ));
+    }
+    split_along(mesh, adjacency, path, 0).map_err(|e| match e {
+        MeshError::InvalidCutPath { reason } => MeshError::InvalidSeam { reason },
+        other => other,
+    })
+}
+
+/// Splits the vertices `path[from..]` of an already validated path: the faces on the left of
+/// the path get their own copies (appended in path order).
+fn split_along(
+    mesh: &TriMesh,
+    adjacency: &Adjacency,
+    path: &[u32],
+    from: usize,
+) -> Result<CutMesh, MeshError> {
+    let invalid = |reason: String| Err(MeshError::InvalidCutPath { reason });
+    let n = mesh.vertex_count();
     let mut path_edges = Vec::with_capacity(path.len() - 1);
     for pair in path.windows(2) {
         match adjacency.edge_index(pair[0], pair[1]) {
@@ -69,19 +136,23 @@ pub fn cut_along_path(
     let mut origin: Vec<u32> = (0..n as u32).collect();
     let mut left = Vec::new();
     let mut stack = Vec::new();
-    for i in 1..path.len() {
-        let (prev, v) = (path[i - 1], path[i]);
-        // The face left of the directed edge prev → v holds it in counter-clockwise order.
-        let e = path_edge_of[i - 1];
+    for i in from..path.len() {
+        // The face left of the directed path edge at v (prev → v, or v → next for the first
+        // vertex) holds it in counter-clockwise order.
+        let (v, (a, b), e) = if i == 0 {
+            (path[0], (path[0], path[1]), path_edge_of[0])
+        } else {
+            (path[i], (path[i - 1], path[i]), path_edge_of[i - 1])
+        };
         let Some(start) = adjacency.edge_faces[e as usize]
             .into_iter()
             .filter(|&f| f != NO_FACE)
             .find(|&f| {
                 let t = mesh.triangles[f as usize];
-                (0..3).any(|k| t[k] == prev && t[(k + 1) % 3] == v)
+                (0..3).any(|k| t[k] == a && t[(k + 1) % 3] == b)
             })
         else {
-            return invalid(format!("edge {prev}-{v} has no face on its left side"));
+            return invalid(format!("edge {a}-{b} has no face on its left side"));
         };
         // Flood v's fan from that face without crossing a path edge: the left side.
         left.clear();

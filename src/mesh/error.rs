@@ -170,4 +170,29 @@ pub enum MeshError {
         help("a cut path must be a chain of mesh edges that starts at an interior vertex, does not repeat vertices and ends on the boundary")
     )]
     InvalidCutPath { reason: String },
+
+    #[error("the cut chain does not join two boundary loops: {reason}")]
+    #[diagnostic(
+        code(knitd::mesh::seam),
+        help("a `cut` chain is a list of vertex indices joined by mesh edges, from a vertex on one boundary loop through interior vertices to a vertex on another loop; or write `cut = \"auto\"`")
+    )]
+    InvalidSeam { reason: String },
+
+    #[error("the garment is a closed surface with no boundary, so it cannot be knitted open")]
+    #[diagnostic(
+        code(knitd::mesh::closed_surface),
+        help("a knitted garment needs at least one opening: remove the faces of an opening (a neck, a cuff) in a modelling tool")
+    )]
+    ClosedSurface,
+
+    #[error("the garment has {loops} boundary loops but {chains} cut chain(s); {needed} needed to open it into one piece")]
+    #[diagnostic(
+        code(knitd::mesh::seam_count),
+        help("give one chain per extra boundary loop (`cut = [[..], [..]]`), or write `cut = \"auto\"`")
+    )]
+    SeamCount {
+        loops: usize,
+        chains: usize,
+        needed: usize,
+    },
 }

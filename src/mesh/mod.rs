@@ -8,14 +8,16 @@ use nalgebra::Vector3;
 pub mod cut;
 pub mod error;
 pub mod obj;
+pub mod path;
 pub mod ply;
+pub mod seam;
 pub mod shapes;
 pub mod topology;
 
-pub use cut::{cut_along_path, CutMesh};
+pub use cut::{cut_across, cut_along_path, CutMesh};
 pub use error::MeshError;
 pub use obj::{format_obj, parse_obj, read_obj, write_obj};
-pub use ply::{format_ply_with_distance, write_ply_with_distance};
+pub use ply::{format_ply, format_ply_with_distance, write_ply_with_distance};
 pub use shapes::Shape;
 pub use topology::{check_topology, Adjacency, TopologyReport, NO_FACE};
 

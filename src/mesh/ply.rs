@@ -1,4 +1,5 @@
-//! PLY writing: the garment mesh with a per-vertex `distance` property (`field.ply`).
+//! PLY writing: the garment mesh with a per-vertex `distance` property (`field.ply`), and the
+//! simulated garment per pose with per-vertex sliding and per-face stress.
 //!
 //! Binary little-endian PLY 1.0: `element vertex N` with `float x, y, z, distance`, then
 //! `element face M` with `list uchar int vertex_indices`. `float` is 32-bit IEEE, as the PLY
@@ -11,31 +12,71 @@ use super::{MeshError, TriMesh};
 /// Formats `mesh` with one `distance` value per vertex as binary little-endian PLY.
 /// Panics if `distance` does not have one value per vertex (a caller bug, not user input).
 pub fn format_ply_with_distance(mesh: &TriMesh, distance: &[f64]) -> Vec<u8> {
-    assert_eq!(
-        distance.len(),
-        mesh.vertex_count(),
-        "one distance per vertex"
+    format_ply(
+        &mesh.positions,
+        &mesh.triangles,
+        "knitd geodesic field, millimetres",
+        &[("distance", distance)],
+        &[],
+    )
+}
+
+/// A property of every vertex or every face: its name and one value per element.
+pub type Property<'a> = (&'a str, &'a [f64]);
+
+/// Binary little-endian PLY of a triangle mesh with `float` properties per vertex (after
+/// x, y, z) and per face (after `vertex_indices`). Panics if a property does not have one value
+/// per element (a caller bug, not user input).
+pub fn format_ply(
+    positions: &[nalgebra::Vector3<f64>],
+    triangles: &[[u32; 3]],
+    comment: &str,
+    vertex_properties: &[Property<'_>],
+    face_properties: &[Property<'_>],
+) -> Vec<u8> {
+    for (name, values) in vertex_properties {
+        assert_eq!(values.len(), positions.len(), "one {name} per vertex");
+    }
+    for (name, values) in face_properties {
+        assert_eq!(values.len(), triangles.len(), "one {name} per face");
+    }
+    let mut header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment {comment}\nelement vertex {}\n\
+         property float x\nproperty float y\nproperty float z\n",
+        positions.len()
     );
-    let header = format!(
-        "ply\nformat binary_little_endian 1.0\ncomment knitd geodesic field, millimetres\n\
-         element vertex {}\nproperty float x\nproperty float y\nproperty float z\n\
-         property float distance\nelement face {}\nproperty list uchar int vertex_indices\n\
-         end_header\n",
-        mesh.vertex_count(),
-        mesh.triangle_count()
+    for (name, _) in vertex_properties {
+        header.push_str(&format!("property float {name}\n"));
+    }
+    header.push_str(&format!(
+        "element face {}\nproperty list uchar int vertex_indices\n",
+        triangles.len()
+    ));
+    for (name, _) in face_properties {
+        header.push_str(&format!("property float {name}\n"));
+    }
+    header.push_str("end_header\n");
+    let mut out = Vec::with_capacity(
+        header.len()
+            + positions.len() * 4 * (3 + vertex_properties.len())
+            + triangles.len() * (13 + 4 * face_properties.len()),
     );
-    let mut out =
-        Vec::with_capacity(header.len() + mesh.vertex_count() * 16 + mesh.triangle_count() * 13);
     out.extend_from_slice(header.as_bytes());
-    for (p, d) in mesh.positions.iter().zip(distance) {
-        for value in [p.x, p.y, p.z, *d] {
+    for (i, p) in positions.iter().enumerate() {
+        for value in [p.x, p.y, p.z] {
             out.extend_from_slice(&(value as f32).to_le_bytes());
         }
+        for (_, values) in vertex_properties {
+            out.extend_from_slice(&(values[i] as f32).to_le_bytes());
+        }
     }
-    for t in &mesh.triangles {
+    for (f, t) in triangles.iter().enumerate() {
         out.push(3);
         for &v in t {
             out.extend_from_slice(&(v as i32).to_le_bytes());
+        }
+        for (_, values) in face_properties {
+            out.extend_from_slice(&(values[f] as f32).to_le_bytes());
         }
     }
     out
@@ -93,5 +134,19 @@ mod tests {
             i32::from_le_bytes(body[57..61].try_into().expect("4 bytes")),
             2
         );
+    }
+
+    #[test]
+    fn face_properties_follow_the_indices() {
+        let p = vec![
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(0.0, 1.0, 0.0),
+        ];
+        let bytes = format_ply(&p, &[[0, 1, 2]], "test", &[], &[("stress_kpa", &[3.5])]);
+        let text = String::from_utf8_lossy(&bytes);
+        assert!(text.contains("vertex_indices\nproperty float stress_kpa\nend_header\n"));
+        let tail = &bytes[bytes.len() - 4..];
+        assert_eq!(f32::from_le_bytes(tail.try_into().expect("4 bytes")), 3.5);
     }
 }

@@ -6,6 +6,11 @@
 //! jacquard shows as in the paper's Fig. 15); apexes are red, support stitches orange; empty cells (no stitch in that course at that wale) are white. A thin
 //! darker tick on the starting cell of each course shows the carriage direction.
 //! Produces PNG bytes; no file IO here.
+//!
+//! [`scene`] draws the garment on the body in 3D (the inverse design's pictures).
+
+pub mod font;
+pub mod scene;
 
 use image::{ImageEncoder, Rgb, RgbImage};
 
@@ -23,6 +28,14 @@ pub enum RenderError {
     )]
     #[diagnostic(help("lower RenderOptions::cell_px or max_side_px"))]
     TooLarge { width: u64, height: u64, limit: u32 },
+
+    #[error("the 3D picture has nothing to draw")]
+    #[diagnostic(help("this is a bug: the garment has no triangles to show"))]
+    EmptyScene,
+
+    #[error("the camera of the 3D picture looks straight up or down")]
+    #[diagnostic(help("this is a bug: the camera must look along a direction that is not vertical"))]
+    Camera,
 
     #[error("PNG encoding failed: {0}")]
     #[diagnostic(help("this is a bug; report it with the design"))]
@@ -105,6 +118,19 @@ pub fn knitting_map_png_with_seams(
     opts: &RenderOptions,
     seam_edges: &[[u32; 2]],
 ) -> Result<Vec<u8>, RenderError> {
+    knitting_map_png_with_marks(map, opts, seam_edges, &[])
+}
+
+/// [`knitting_map_png_with_seams`] plus the garment's own seams (where a tube was cut open, to
+/// be sewn closed after knitting): each stitch with an edge on such a seam (a pair of stitch-mesh
+/// vertices in `garment_seam_edges`) gets a dark magenta line on the sides of its cell that
+/// face no other stitch (a dot when every side has a neighbour).
+pub fn knitting_map_png_with_marks(
+    map: &KnittingMap,
+    opts: &RenderOptions,
+    seam_edges: &[[u32; 2]],
+    garment_seam_edges: &[[u32; 2]],
+) -> Result<Vec<u8>, RenderError> {
     let (w, h) = (map.wales, map.courses);
     if w == 0 || h == 0 || map.stitches.is_empty() {
         return Err(RenderError::Empty {
@@ -164,6 +190,9 @@ pub fn knitting_map_png_with_seams(
     if cell >= 3 && !seam_edges.is_empty() {
         draw_seams(&mut img, map, &row, cell, seam_edges);
     }
+    if !garment_seam_edges.is_empty() {
+        draw_garment_seams(&mut img, map, &row, cell, garment_seam_edges);
+    }
     let mut out = Vec::new();
     image::codecs::png::PngEncoder::new(&mut out)
         .write_image(
@@ -177,6 +206,71 @@ pub fn knitting_map_png_with_seams(
 }
 
 const SEAM: Rgb<u8> = Rgb([0, 0, 0]);
+/// The garment seam (a tube's cut), distinct from the tiling seams' black.
+pub const GARMENT_SEAM: Rgb<u8> = Rgb([150, 0, 150]);
+
+/// Marks the stitches along the garment's seams on the sides of their cells facing no stitch.
+fn draw_garment_seams(
+    img: &mut RgbImage,
+    map: &KnittingMap,
+    row: &[u32],
+    cell: u32,
+    garment_seam_edges: &[[u32; 2]],
+) {
+    let key = |a: u32, b: u32| if a < b { [a, b] } else { [b, a] };
+    let mut wanted: Vec<[u32; 2]> = garment_seam_edges.iter().map(|&[a, b]| key(a, b)).collect();
+    wanted.sort_unstable();
+    let (cols, rows) = (img.width() / cell, img.height() / cell);
+    let mut occupied = vec![false; (cols * rows) as usize];
+    let cell_of = |s: &crate::knitmap::Stitch| {
+        row.get(s.course as usize)
+            .map(|&y| (s.wale, y))
+            .filter(|&(x, y)| x < cols && y < rows)
+    };
+    for s in &map.stitches {
+        if let Some((x, y)) = cell_of(s) {
+            occupied[(y * cols + x) as usize] = true;
+        }
+    }
+    let free = |x: i64, y: i64| {
+        x < 0 || y < 0 || x >= cols as i64 || y >= rows as i64 || !occupied[(y as u32 * cols + x as u32) as usize]
+    };
+    let thick = (cell / 3).max(1);
+    for s in &map.stitches {
+        let n = s.vertices.len();
+        let on_seam = (0..n).any(|k| {
+            wanted
+                .binary_search(&key(s.vertices[k], s.vertices[(k + 1) % n]))
+                .is_ok()
+        });
+        let Some((x, y)) = cell_of(s).filter(|_| on_seam) else {
+            continue;
+        };
+        let (xi, yi) = (x as i64, y as i64);
+        let (x0, y0) = (x * cell, y * cell);
+        let sides = [
+            (free(xi - 1, yi), (0, 0, thick, cell)),
+            (free(xi + 1, yi), (cell - thick, 0, thick, cell)),
+            (free(xi, yi - 1), (0, 0, cell, thick)),
+            (free(xi, yi + 1), (0, cell - thick, cell, thick)),
+        ];
+        let mut drawn = false;
+        for (open, (dx, dy, w, h)) in sides {
+            if open {
+                drawn = true;
+                for py in y0 + dy..y0 + dy + h {
+                    for px in x0 + dx..x0 + dx + w {
+                        img.put_pixel(px, py, GARMENT_SEAM);
+                    }
+                }
+            }
+        }
+        if !drawn {
+            let c = cell / 2;
+            img.put_pixel(x0 + c, y0 + c, GARMENT_SEAM);
+        }
+    }
+}
 
 /// Marks every seam edge on the two stitch cells it separates.
 fn draw_seams(
