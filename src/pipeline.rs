@@ -16,20 +16,20 @@ use thiserror::Error;
 
 use crate::compensate::{self, CompensateError, CompensateOptions, LevelCompensation};
 use crate::courses::{self, CourseError, CourseParams, CourseReport};
-use crate::design::material::MAX_LEVEL;
 use crate::design::{self, Design, DesignError};
 use crate::field::FieldSource;
 use crate::field::{self, CutReport, FieldError, PreparedField};
 use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::machine::outputs::{self, OutputError, OutputFile};
 use crate::machine::profile::{MachineCatalog, ProfileError};
-use crate::mesh::seam::{edges_along, Seam};
+use crate::material::{self, PatternError, PatternLibrary};
+use crate::mesh::seam::{edges_nearest_seam, Seam, Segment};
 use crate::mesh::{self, Adjacency, TriMesh};
 use crate::progress::Progress;
 use crate::render::{self, RenderError, RenderOptions};
 use crate::stitch::{self, StitchError, StitchParams, StitchReport};
 use crate::tiling::floats::{self, FloatReport};
-use crate::tiling::{self, PatternError, PatternLibrary, TilingError, TilingOptions, TilingReport};
+use crate::tiling::{self, TilingError, TilingOptions, TilingReport};
 
 /// The `format` tag of `report.json`.
 pub const REPORT_FORMAT: &str = "knitd/report@1";
@@ -122,6 +122,10 @@ pub enum PlanError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Machine(#[from] OutputError),
+
+    #[error("the design asks for the inverse design of [elastic], which needs the cloth simulator; this build of knitd does not have it yet")]
+    #[diagnostic(help("remove [elastic] and paint the levels with [material] regions, or plan the design with a newer knitd"))]
+    ElasticUnavailable,
 
     #[error("the knitting map breaks an invariant: {0}")]
     #[diagnostic(help("this is a bug in knitd; please report it with the design attached"))]
@@ -292,12 +296,7 @@ pub fn plan_surface(
         let floats = floats::analyse(&map, params.max_float);
         Ok::<_, PlanError>((levels, tiling, breaks, floats))
     })?;
-    let mut stitches_per_level = vec![0usize; MAX_LEVEL as usize + 1];
-    for &l in &stitch_levels {
-        if let Some(n) = stitches_per_level.get_mut(l as usize) {
-            *n += 1;
-        }
-    }
+    let stitches_per_level = material::count_per_level(&stitch_levels);
     let s = &params.stitch;
     let nominal = compensated.mesh.area() / (s.stitch_width_mm * s.stitch_height_mm);
     let report = SurfaceReport {
@@ -449,6 +448,9 @@ pub fn plan(
     let library = config
         .patterns
         .with_overrides(&design.pattern_overrides, "design.toml [patterns]")?;
+    if design.elastic.is_some() {
+        return Err(PlanError::ElasticUnavailable);
+    }
     let max_float = max_float_of_targets(design, config)?;
     library.validate(max_float)?;
     let triangle_levels = design.material.levels(&design.garment)?;
@@ -489,13 +491,8 @@ pub fn plan(
     progress.finish_stage("machine", seconds);
     timings.insert("machine".into(), seconds);
 
-    let garment_seam_edges = garment_seam_edges(design, &surface);
-    let mut triangles_per_level = vec![0usize; MAX_LEVEL as usize + 1];
-    for &l in &triangle_levels {
-        if let Some(n) = triangles_per_level.get_mut(l as usize) {
-            *n += 1;
-        }
-    }
+    let garment_seam_edges = garment_seam_edges(design, &surface)?;
+    let triangles_per_level = material::count_per_level(&triangle_levels);
     let report = PlanReport {
         format: REPORT_FORMAT,
         design: design.name.clone(),
@@ -521,40 +518,54 @@ pub fn plan(
     })
 }
 
-/// The boundary edges of the stitch mesh that lie along the garment's seams on M̃ (both sides of
-/// each seam: the seam's vertices keep their numbers through the cuts and M̃).
-fn garment_seam_edges(design: &Design, surface: &SurfacePlan) -> Vec<[u32; 2]> {
+/// The boundary edges of the stitch mesh that lie along the garment's seams on M̃: nearer to a
+/// seam edge of M̃'s boundary than to any other boundary edge (the seam's vertices keep their
+/// numbers through the cuts and M̃; both sides of each seam count).
+fn garment_seam_edges(design: &Design, surface: &SurfacePlan) -> Result<Vec<[u32; 2]>, PlanError> {
     if design.seams.is_empty() {
-        return Vec::new();
+        return Ok(Vec::new());
     }
-    let positions = &surface.mesh_tilde.positions;
-    let polylines: Vec<Vec<nalgebra::Vector3<f64>>> = design
+    let key = |a: u32, b: u32| if a < b { [a, b] } else { [b, a] };
+    let mut seam_edges: Vec<[u32; 2]> = design
         .seams
         .iter()
         .flat_map(|seam| seam.sides.iter())
-        .map(|side| {
-            side.iter()
-                .filter_map(|&v| positions.get(v as usize).copied())
-                .collect()
+        .flat_map(|side| side.windows(2).map(|w| key(w[0], w[1])))
+        .collect();
+    seam_edges.sort_unstable();
+    let tilde = &surface.mesh_tilde;
+    let adjacency = Adjacency::new(tilde).map_err(FieldError::from)?;
+    let boundary: Vec<Segment> = adjacency
+        .edges
+        .iter()
+        .enumerate()
+        .filter(|&(e, _)| adjacency.is_boundary_edge(e as u32))
+        .map(|(_, &[a, b])| {
+            (
+                tilde.positions[a as usize],
+                tilde.positions[b as usize],
+                seam_edges.binary_search(&[a, b]).is_ok(),
+            )
         })
         .collect();
     let mut edges: Vec<[u32; 2]> = surface
         .stitch_mesh
         .faces
         .iter()
-        .flat_map(|f| (0..f.len()).map(move |k| (f[k], f[(k + 1) % f.len()])))
-        .map(|(a, b)| if a < b { [a, b] } else { [b, a] })
+        .flat_map(|f| (0..f.len()).map(move |k| key(f[k], f[(k + 1) % f.len()])))
         .collect();
     edges.sort_unstable();
     // Boundary edges: used by one stitch only.
-    let boundary: Vec<[u32; 2]> = edges
+    let stitch_boundary: Vec<[u32; 2]> = edges
         .chunk_by(|a, b| a == b)
         .filter(|run| run.len() == 1)
         .map(|run| run[0])
         .collect();
-    let k = &design.knitting;
-    let tolerance = 0.05 * k.stitch_width_mm.min(k.stitch_height_mm);
-    edges_along(&surface.stitch_mesh.vertices, boundary, &polylines, tolerance)
+    Ok(edges_nearest_seam(
+        &surface.stitch_mesh.vertices,
+        stitch_boundary,
+        &boundary,
+    ))
 }
 
 /// The float limit: the smallest `max_float` of the machines the design targets.

@@ -189,7 +189,9 @@ impl BuiltinBody {
                 max: MAX_POSES,
             });
         }
-        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= MAX_DURATION_S)
+        if !(self.duration_s.is_finite()
+            && self.duration_s > 0.0
+            && self.duration_s <= MAX_DURATION_S)
         {
             return Err(BodyError::Duration {
                 seconds: self.duration_s,

@@ -61,9 +61,9 @@ impl FittedTube {
         }
         if !(offset_mm.is_finite() && offset_mm >= 0.0) {
             return Err(bad(
-                "ease_mm",
+                "offset",
                 offset_mm,
-                "makes the garment sink into the skin".into(),
+                "negative or not a number (contact thickness plus ease)".into(),
             ));
         }
         let radius = |z: f64| limb.radius_at(z) + offset_mm;

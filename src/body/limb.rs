@@ -155,7 +155,11 @@ impl Limb {
         let (top, bottom) = self.extent();
         let rings = rings_between(top, bottom, edge_mm);
         let mesh = revolve(&rings, around, |z| self.radius_at(z));
-        let weights = mesh.positions.iter().map(|p| self.weights_at(p.z)).collect();
+        let weights = mesh
+            .positions
+            .iter()
+            .map(|p| self.weights_at(p.z))
+            .collect();
         Skin {
             rest: mesh,
             weights,
@@ -265,7 +269,10 @@ mod tests {
             let [a, b, c] = skin.rest.corners(t);
             let n = (b - a).cross(&(c - a));
             let centre = (a + b + c) / 3.0;
-            assert!(n.dot(&Vector3::new(centre.x, centre.y, 0.0)) > 0.0, "face {t}");
+            assert!(
+                n.dot(&Vector3::new(centre.x, centre.y, 0.0)) > 0.0,
+                "face {t}"
+            );
         }
         for p in &skin.rest.positions {
             let r = (p.x * p.x + p.y * p.y).sqrt();

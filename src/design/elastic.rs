@@ -141,27 +141,27 @@ impl ElasticFile {
         }
         let (motion, foreign) = match name.as_str() {
             "leg-squat" => (
-                    Motion::LegSquat {
-                        hip_flexion_deg: b.hip_flexion_deg.unwrap_or(HIP_FLEXION_DEG),
-                        knee_flexion_deg: b.knee_flexion_deg.unwrap_or(KNEE_FLEXION_DEG),
-                    },
-                    [
-                        ("shoulder_abduction_deg", b.shoulder_abduction_deg),
-                        ("elbow_flexion_deg", b.elbow_flexion_deg),
-                    ],
-                ),
+                Motion::LegSquat {
+                    hip_flexion_deg: b.hip_flexion_deg.unwrap_or(HIP_FLEXION_DEG),
+                    knee_flexion_deg: b.knee_flexion_deg.unwrap_or(KNEE_FLEXION_DEG),
+                },
+                [
+                    ("shoulder_abduction_deg", b.shoulder_abduction_deg),
+                    ("elbow_flexion_deg", b.elbow_flexion_deg),
+                ],
+            ),
             "arm-raise" => (
-                    Motion::ArmRaise {
-                        shoulder_abduction_deg: b
-                            .shoulder_abduction_deg
-                            .unwrap_or(SHOULDER_ABDUCTION_DEG),
-                        elbow_flexion_deg: b.elbow_flexion_deg.unwrap_or(ELBOW_FLEXION_DEG),
-                    },
-                    [
-                        ("hip_flexion_deg", b.hip_flexion_deg),
-                        ("knee_flexion_deg", b.knee_flexion_deg),
-                    ],
-                ),
+                Motion::ArmRaise {
+                    shoulder_abduction_deg: b
+                        .shoulder_abduction_deg
+                        .unwrap_or(SHOULDER_ABDUCTION_DEG),
+                    elbow_flexion_deg: b.elbow_flexion_deg.unwrap_or(ELBOW_FLEXION_DEG),
+                },
+                [
+                    ("hip_flexion_deg", b.hip_flexion_deg),
+                    ("knee_flexion_deg", b.knee_flexion_deg),
+                ],
+            ),
             other => {
                 return Err(invalid(
                     path,
@@ -197,14 +197,17 @@ impl ElasticFile {
         self.contact_thickness_mm + self.ease_mm
     }
 
-    /// Checks every value and loads the body.
-    pub(super) fn build(
-        &self,
-        path: &Path,
-        dir: &Path,
-        worn: &TriMesh,
-        material: &MaterialSpec,
-    ) -> Result<ElasticDesign, DesignError> {
+    /// Checks the numbers of `[elastic]` (before the garment is built: a fitted garment uses
+    /// the contact thickness and the ease).
+    pub(super) fn check_values(&self, path: &Path) -> Result<(), DesignError> {
+        if self.body.builtin.is_none() && self.body.frames.is_none() {
+            return Err(invalid(
+                path,
+                "elastic.body",
+                "missing a body",
+                "give `builtin = \"leg-squat\"` (or \"arm-raise\"), or `frames = \"folder\"` (OBJ frames) with `fps`",
+            ));
+        }
         let bounded = |key: &str, value: f64, lo: f64, hi: f64, help: &str| {
             if value.is_finite() && value >= lo && value <= hi {
                 Ok(())
@@ -275,6 +278,19 @@ impl ElasticFile {
                 "gravity in m/s² in the body's coordinates, e.g. [0, 0, -9.81] for a z-up body",
             ));
         }
+        Ok(())
+    }
+
+    /// Checks every value and loads the body.
+    pub(super) fn build(
+        &self,
+        path: &Path,
+        dir: &Path,
+        worn: &TriMesh,
+        material: &MaterialSpec,
+    ) -> Result<ElasticDesign, DesignError> {
+        self.check_values(path)?;
+        let g = Vector3::from(self.gravity_m_per_s2);
         if material.default_level != 0 {
             return Err(invalid(
                 path,

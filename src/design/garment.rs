@@ -63,9 +63,10 @@ pub(super) fn build(
             })?;
             (mesh, path)
         }
-        None if table.get("shape").and_then(|s| s.as_str()) == Some(FITTED) => {
-            (fitted(design_toml, &table, body)?, design_toml.to_path_buf())
-        }
+        None if table.get("shape").and_then(|s| s.as_str()) == Some(FITTED) => (
+            fitted(design_toml, &table, body)?,
+            design_toml.to_path_buf(),
+        ),
         None => {
             let shape: Shape = table.clone().try_into().map_err(|e: toml::de::Error| {
                 invalid(design_toml, "garment", &format!("not a known garment ({})", e.message()),
@@ -102,8 +103,8 @@ pub(super) fn build(
         }
     }
     .map_err(|source| mesh_error(design_toml, source))?;
-    let after = topology::check_topology(&opened.mesh)
-        .map_err(|source| mesh_error(&origin, source))?;
+    let after =
+        topology::check_topology(&opened.mesh).map_err(|source| mesh_error(&origin, source))?;
     if !after.is_disk() {
         return Err(DesignError::NotADisk {
             path: origin,

@@ -71,8 +71,7 @@ enum Selector<'a> {
 
 use crate::mesh::TriMesh;
 
-/// The highest material level (0 firm, 1 medium, 2 soft).
-pub const MAX_LEVEL: u8 = 2;
+use crate::material::MAX_LEVEL;
 
 /// Errors of the material distribution.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]
@@ -96,7 +95,9 @@ pub enum MaterialError {
         names: String,
     },
 
-    #[error("[[{table}]] #{region}: face {face} is out of range (the mesh has {triangles} triangles)")]
+    #[error(
+        "[[{table}]] #{region}: face {face} is out of range (the mesh has {triangles} triangles)"
+    )]
     #[diagnostic(help("face indices count triangles from 0 in the order of the OBJ file"))]
     FaceOutOfRange {
         table: &'static str,

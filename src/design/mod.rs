@@ -21,9 +21,9 @@ pub use paths::{resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
 use crate::compensate::CompensateOptions;
 use crate::field::FieldSource;
 use crate::machine::stream::Placement;
+use crate::material::PatternOverride;
 use crate::mesh::seam::Seam;
 use crate::mesh::TriMesh;
-use crate::tiling::patterns::PatternOverride;
 use crate::tiling::SeamMode;
 use elastic::{ElasticDesign, ElasticFile};
 use material::MaterialSpec;
@@ -186,9 +186,11 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
     let file: DesignFile = parse_toml(&toml_path, &text)?;
     check_name(&toml_path, &file.name)?;
     let builtin = match &file.elastic {
-        Some(e) => e
-            .builtin_body(&toml_path)?
-            .map(|body| (body, e.fit_offset_mm())),
+        Some(e) => {
+            e.check_values(&toml_path)?;
+            e.builtin_body(&toml_path)?
+                .map(|body| (body, e.fit_offset_mm()))
+        }
         None => None,
     };
     let built = garment::build(

@@ -168,5 +168,11 @@ pub fn shortest_path_to_boundary(
     if boundary[start as usize] {
         return Some(vec![start]);
     }
-    shortest_edge_path(mesh, adjacency, &[start], |v| boundary[v as usize], |_| true)
+    shortest_edge_path(
+        mesh,
+        adjacency,
+        &[start],
+        |v| boundary[v as usize],
+        |_| true,
+    )
 }

@@ -105,8 +105,8 @@ mod tests {
         // From the left column (x = 0) to the vertex (5, 5) through anything.
         let left: Vec<u32> = (0..11).map(|j| j * 11).collect();
         let target = 5 * 11 + 5;
-        let path = shortest_edge_path(&mesh, &adj, &left, |v| v == target, |_| true)
-            .expect("reachable");
+        let path =
+            shortest_edge_path(&mesh, &adj, &left, |v| v == target, |_| true).expect("reachable");
         assert_eq!(path.first(), Some(&(5 * 11)));
         assert_eq!(path.last(), Some(&target));
         assert!((path_length(&mesh, &path) - 5.0).abs() < 1e-9);

@@ -103,8 +103,8 @@ pub fn open_along_seams(mesh: &TriMesh, spec: &SeamSpec) -> Result<OpenedGarment
             }
             SeamSpec::Auto => auto_seam(&current, &adjacency, &loops)?,
         };
-        let length_mm = path_length(&current, &path);
         let cut = cut_across(&current, &adjacency, &path)?;
+        let length_mm = path_length(&current, &path);
         let first_copy = current.vertex_count() as u32;
         let copies: Vec<u32> = (first_copy..first_copy + path.len() as u32).collect();
         let worn_path = path.iter().map(|&v| origin[v as usize]).collect();
@@ -124,34 +124,41 @@ pub fn open_along_seams(mesh: &TriMesh, spec: &SeamSpec) -> Result<OpenedGarment
     })
 }
 
-/// The edges among `edges` (pairs of indices into `points`) whose both ends lie within
-/// `tolerance` of one of the `polylines`, e.g. the stitch-mesh edges along a garment seam.
-pub fn edges_along(
+/// A boundary segment of a surface, and whether it lies on a seam.
+pub type Segment = (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>, bool);
+
+/// The edges among `edges` (pairs of indices into `points`) whose both ends are nearer to a seam
+/// segment than to any other segment of `boundary` — e.g. the stitch-mesh boundary edges along a
+/// garment seam (the stitch mesh's boundary follows the surface's, a little inside it).
+pub fn edges_nearest_seam(
     points: &[nalgebra::Vector3<f64>],
     edges: impl IntoIterator<Item = [u32; 2]>,
-    polylines: &[Vec<nalgebra::Vector3<f64>>],
-    tolerance: f64,
+    boundary: &[Segment],
 ) -> Vec<[u32; 2]> {
-    let near = |p: &nalgebra::Vector3<f64>, line: &[nalgebra::Vector3<f64>]| {
-        line.windows(2).any(|w| {
-            let (a, b) = (w[0], w[1]);
-            let ab = b - a;
-            let t = if ab.norm_squared() > 0.0 {
-                ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            (a + ab * t - p).norm() <= tolerance
-        })
+    let distance = |p: &nalgebra::Vector3<f64>, (a, b, _): &Segment| {
+        let ab = b - a;
+        let t = if ab.norm_squared() > 0.0 {
+            ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (a + ab * t - p).norm()
+    };
+    let on_seam = |p: &nalgebra::Vector3<f64>| {
+        boundary
+            .iter()
+            .map(|s| (distance(p, s), s.2))
+            .min_by(|x, y| x.0.total_cmp(&y.0))
+            .is_some_and(|(_, seam)| seam)
     };
     edges
         .into_iter()
-        .filter(|&[a, b]| {
-            let (Some(pa), Some(pb)) = (points.get(a as usize), points.get(b as usize)) else {
-                return false;
-            };
-            polylines.iter().any(|line| near(pa, line) && near(pb, line))
-        })
+        .filter(
+            |&[a, b]| match (points.get(a as usize), points.get(b as usize)) {
+                (Some(pa), Some(pb)) => on_seam(pa) && on_seam(pb),
+                _ => false,
+            },
+        )
         .collect()
 }
 
@@ -231,10 +238,13 @@ mod tests {
         for (&a, &b) in seam.sides[0].iter().zip(&seam.sides[1]) {
             assert_eq!(opened.origin[a as usize], opened.origin[b as usize]);
         }
-        assert_eq!(open_along_seams(&tube, &SeamSpec::Auto).expect("opens"), opened);
+        assert_eq!(
+            open_along_seams(&tube, &SeamSpec::Auto).expect("opens"),
+            opened
+        );
         // The same chain given by hand gives the same result.
-        let by_hand = open_along_seams(&tube, &SeamSpec::Chains(vec![seam.path.clone()]))
-            .expect("opens");
+        let by_hand =
+            open_along_seams(&tube, &SeamSpec::Chains(vec![seam.path.clone()])).expect("opens");
         assert_eq!(by_hand, opened);
     }
 
@@ -255,16 +265,28 @@ mod tests {
             (vec![vec![good[0], good[good.len() - 1]]], "share no edge"),
             (vec![vec![good[0], 999_999]], "does not exist"),
         ] {
-            let err = open_along_seams(&tube, &SeamSpec::Chains(chains.clone()))
-                .expect_err("refused");
+            let err =
+                open_along_seams(&tube, &SeamSpec::Chains(chains.clone())).expect_err("refused");
             assert!(
                 matches!(err, MeshError::InvalidSeam { .. }) && err.to_string().contains(want),
                 "{chains:?}: {err}"
             );
-            assert!(err.to_string().starts_with("the cut chain does not join two boundary loops"));
+            assert!(err
+                .to_string()
+                .starts_with("the cut chain does not join two boundary loops"));
         }
         let err = open_along_seams(&tube, &SeamSpec::Chains(vec![])).expect_err("refused");
-        assert!(matches!(err, MeshError::SeamCount { loops: 2, chains: 0, needed: 1 }), "{err}");
+        assert!(
+            matches!(
+                err,
+                MeshError::SeamCount {
+                    loops: 2,
+                    chains: 0,
+                    needed: 1
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]
@@ -276,7 +298,10 @@ mod tests {
         }
         .build()
         .expect("valid");
-        let holes = [nalgebra::Vector3::new(5.0, 5.0, 0.0), nalgebra::Vector3::new(15.0, 5.0, 0.0)];
+        let holes = [
+            nalgebra::Vector3::new(5.0, 5.0, 0.0),
+            nalgebra::Vector3::new(15.0, 5.0, 0.0),
+        ];
         let keep: Vec<[u32; 3]> = (0..sheet.triangle_count())
             .filter(|&t| {
                 let [a, b, c] = sheet.corners(t);
@@ -290,9 +315,22 @@ mod tests {
         let opened = open_along_seams(&sheet, &SeamSpec::Auto).expect("opens");
         assert_eq!(opened.seams.len(), 2);
         assert!(check_topology(&opened.mesh).expect("clean").is_disk());
-        let err = open_along_seams(&sheet, &SeamSpec::Chains(vec![opened.seams[0].path.clone()]))
-            .expect_err("one chain is not enough");
-        assert!(matches!(err, MeshError::SeamCount { loops: 3, chains: 1, needed: 2 }), "{err}");
+        let err = open_along_seams(
+            &sheet,
+            &SeamSpec::Chains(vec![opened.seams[0].path.clone()]),
+        )
+        .expect_err("one chain is not enough");
+        assert!(
+            matches!(
+                err,
+                MeshError::SeamCount {
+                    loops: 3,
+                    chains: 1,
+                    needed: 2
+                }
+            ),
+            "{err}"
+        );
     }
 
     #[test]

@@ -34,7 +34,9 @@ pub enum RenderError {
     EmptyScene,
 
     #[error("the camera of the 3D picture looks straight up or down")]
-    #[diagnostic(help("this is a bug: the camera must look along a direction that is not vertical"))]
+    #[diagnostic(help(
+        "this is a bug: the camera must look along a direction that is not vertical"
+    ))]
     Camera,
 
     #[error("PNG encoding failed: {0}")]
@@ -233,7 +235,11 @@ fn draw_garment_seams(
         }
     }
     let free = |x: i64, y: i64| {
-        x < 0 || y < 0 || x >= cols as i64 || y >= rows as i64 || !occupied[(y as u32 * cols + x as u32) as usize]
+        x < 0
+            || y < 0
+            || x >= cols as i64
+            || y >= rows as i64
+            || !occupied[(y as u32 * cols + x as u32) as usize]
     };
     let thick = (cell / 3).max(1);
     for s in &map.stitches {

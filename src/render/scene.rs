@@ -134,9 +134,17 @@ pub fn scene_png(
         };
         let mut depth = vec![f64::INFINITY; (PANEL_W * PANEL_H) as usize];
         for mesh in &panel.meshes {
-            draw_mesh(&mut img, &mut depth, k as u32 * PANEL_W, mesh, &to_screen, &forward);
+            draw_mesh(
+                &mut img,
+                &mut depth,
+                k as u32 * PANEL_W,
+                mesh,
+                &to_screen,
+                &forward,
+            );
         }
-        let caption_x = k as u32 * PANEL_W + (PANEL_W.saturating_sub(text_width(&panel.caption, 2))) / 2;
+        let caption_x =
+            k as u32 * PANEL_W + (PANEL_W.saturating_sub(text_width(&panel.caption, 2))) / 2;
         draw_text(&mut img, caption_x, 8, &panel.caption, 2, INK);
     }
     draw_legend(&mut img, PANEL_W * panels.len() as u32, legend);
@@ -185,14 +193,24 @@ fn draw_mesh(
         if area.abs() < 1e-12 {
             continue;
         }
-        let min_x = s.iter().map(|p| p.0).fold(f64::INFINITY, f64::min).floor().max(x0 as f64);
+        let min_x = s
+            .iter()
+            .map(|p| p.0)
+            .fold(f64::INFINITY, f64::min)
+            .floor()
+            .max(x0 as f64);
         let max_x = s
             .iter()
             .map(|p| p.0)
             .fold(f64::NEG_INFINITY, f64::max)
             .ceil()
             .min((x0 + PANEL_W - 1) as f64);
-        let min_y = s.iter().map(|p| p.1).fold(f64::INFINITY, f64::min).floor().max(0.0);
+        let min_y = s
+            .iter()
+            .map(|p| p.1)
+            .fold(f64::INFINITY, f64::min)
+            .floor()
+            .max(0.0);
         let max_y = s
             .iter()
             .map(|p| p.1)
@@ -249,14 +267,7 @@ fn draw_legend(img: &mut RgbImage, x0: u32, legend: &Legend) {
                 }
             }
             draw_text(img, x + bar_w + 6, top, max_label, 2, INK);
-            draw_text(
-                img,
-                x + bar_w + 6,
-                bottom - GLYPH_H * 2,
-                min_label,
-                2,
-                INK,
-            );
+            draw_text(img, x + bar_w + 6, bottom - GLYPH_H * 2, min_label, 2, INK);
         }
         Legend::Swatches { title, entries } => {
             draw_text(img, x, 40, title, 2, INK);
@@ -285,12 +296,18 @@ const STOPS: [[f64; 3]; 5] = [
 /// `n` (at least 2) colours of the scale, low values first.
 pub fn scale_colours(n: usize) -> Vec<Rgb<u8>> {
     let n = n.max(2);
-    (0..n).map(|i| colour_of(i as f64 / (n - 1) as f64)).collect()
+    (0..n)
+        .map(|i| colour_of(i as f64 / (n - 1) as f64))
+        .collect()
 }
 
 /// The scale colour of `t` in [0, 1] (clamped; not-a-number is the low end).
 pub fn colour_of(t: f64) -> Rgb<u8> {
-    let t = if t.is_finite() { t.clamp(0.0, 1.0) } else { 0.0 };
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let x = t * (STOPS.len() - 1) as f64;
     let i = (x.floor() as usize).min(STOPS.len() - 2);
     let f = x - i as f64;
@@ -355,7 +372,13 @@ mod tests {
         assert!(r > 10_000 && b == 0, "red {r} blue {b}");
         assert_eq!(png, scene_png(&panels, camera, &legend).expect("drawn"));
         assert!(matches!(
-            scene_png(&panels, Camera { forward: Vector3::z() }, &legend),
+            scene_png(
+                &panels,
+                Camera {
+                    forward: Vector3::z()
+                },
+                &legend
+            ),
             Err(RenderError::Camera)
         ));
     }
