@@ -7,6 +7,15 @@
 //! through keyframes. Positions between keyframes are linear interpolations.
 //!
 //! This module is pure data: no files (mesh sequences are read in `design`), no clock.
+//!
+//! - [`builtin`]: the built-in bodies, articulated limbs of tapered capsule segments whose skin
+//!   mesh is deformed by linear-blend skinning ([`limb`]), doing a half squat or a sideways arm
+//!   raise;
+//! - [`fit`]: a garment tube fitted around a built-in body in pose 0.
+
+pub mod builtin;
+pub mod fit;
+pub mod limb;
 
 use nalgebra::Vector3;
 
@@ -54,6 +63,24 @@ pub enum BodyError {
     #[error("body keyframe {frame} has a non-finite coordinate at vertex {vertex}")]
     #[diagnostic(help("check the body mesh sequence for NaN or infinite coordinates"))]
     NonFinite { frame: usize, vertex: usize },
+    #[error("a motion of {poses} poses: it needs 2 to {max}")]
+    #[diagnostic(help("set `poses` in [elastic.body]; the paper's squat had 72"))]
+    PoseCount { poses: usize, max: usize },
+    #[error("a motion of {seconds} s: it needs a positive duration of at most {max} s")]
+    #[diagnostic(help("set `duration_s` in [elastic.body], e.g. 2.0 for a half squat"))]
+    Duration { seconds: f64, max: f64 },
+    #[error("`{key}` = {degrees}°, outside 0° to 150°")]
+    #[diagnostic(help(
+        "joint angles are in degrees: a half squat is about 70° at the hip and 90° at the knee"
+    ))]
+    Angle { key: &'static str, degrees: f64 },
+    #[error("the fitted garment's `{key}` = {value} is {reason}")]
+    #[diagnostic(help("a fitted tube spans top_mm down to bottom_mm on the body's rest axis (the root joint at 0, the limb towards −z), with a positive edge_mm"))]
+    FittedTube {
+        key: &'static str,
+        value: f64,
+        reason: String,
+    },
 }
 
 impl BodyTrack {
