@@ -5,30 +5,237 @@
 ;;Yarn-3: 1-40 lightblue
 ;;Yarn-4: 1-75 white
 ;;Yarn-1: 1-40 red
+;;Yarn-2: 1-40 white
 ;;Position: Center
-; knitd: carrier 3 firm yarn, carrier 4 soft yarn; wale w on needle f(w+1)
-; cast-on on f1..f20: alternate tucks, a knit row
+; knitd: carrier 3 firm yarn, carrier 4 soft yarn, carrier 1 waste yarn, carrier 2 draw thread; wale w on needle f(w+1)
+; start on f1..f20: waste section (carrier 1: alternate tucks, 10 rows), the garment carriers come in on it, draw thread (carrier 2)
+inhook 1
+x-stitch-number 70
+tuck - f20 1
+tuck - f18 1
+tuck - f16 1
+tuck - f14 1
+tuck - f12 1
+tuck - f10 1
+tuck - f8 1
+tuck - f6 1
+tuck - f4 1
+tuck - f2 1
+tuck + f1 1
+tuck + f3 1
+tuck + f5 1
+tuck + f7 1
+tuck + f9 1
+tuck + f11 1
+tuck + f13 1
+tuck + f15 1
+tuck + f17 1
+tuck + f19 1
+knit - f20 1
+knit - f19 1
+knit - f18 1
+knit - f17 1
+knit - f16 1
+knit - f15 1
+knit - f14 1
+knit - f13 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+releasehook 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+knit + f13 1
+knit + f14 1
+knit + f15 1
+knit + f16 1
+knit + f17 1
+knit + f18 1
+knit + f19 1
+knit + f20 1
+knit - f20 1
+knit - f19 1
+knit - f18 1
+knit - f17 1
+knit - f16 1
+knit - f15 1
+knit - f14 1
+knit - f13 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+knit + f13 1
+knit + f14 1
+knit + f15 1
+knit + f16 1
+knit + f17 1
+knit + f18 1
+knit + f19 1
+knit + f20 1
+knit - f20 1
+knit - f19 1
+knit - f18 1
+knit - f17 1
+knit - f16 1
+knit - f15 1
+knit - f14 1
+knit - f13 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+knit + f13 1
+knit + f14 1
+knit + f15 1
+knit + f16 1
+knit + f17 1
+knit + f18 1
+knit + f19 1
+knit + f20 1
+knit - f20 1
+knit - f19 1
+knit - f18 1
+knit - f17 1
+knit - f16 1
+knit - f15 1
+knit - f14 1
+knit - f13 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+knit + f13 1
+knit + f14 1
+knit + f15 1
+knit + f16 1
+knit + f17 1
+knit + f18 1
+knit + f19 1
+knit + f20 1
+knit - f20 1
+knit - f19 1
+knit - f18 1
+knit - f17 1
+knit - f16 1
+knit - f15 1
+knit - f14 1
+knit - f13 1
+knit - f12 1
+knit - f11 1
+knit - f10 1
+knit - f9 1
+knit - f8 1
+knit - f7 1
+knit - f6 1
+knit - f5 1
+knit - f4 1
+knit - f3 1
+knit - f2 1
+knit - f1 1
+knit + f1 1
+knit + f2 1
+knit + f3 1
+knit + f4 1
+knit + f5 1
+knit + f6 1
+knit + f7 1
+knit + f8 1
+knit + f9 1
+knit + f10 1
+knit + f11 1
+knit + f12 1
+knit + f13 1
+knit + f14 1
+knit + f15 1
+knit + f16 1
+knit + f17 1
+knit + f18 1
+knit + f19 1
+knit + f20 1
+outhook 1
+; carrier 3 comes in on the waste section, ready for its first pass (+)
 inhook 3
-tuck - f20 3
-tuck - f18 3
-tuck - f16 3
-tuck - f14 3
-tuck - f12 3
-tuck - f10 3
-tuck - f8 3
-tuck - f6 3
-tuck - f4 3
-tuck - f2 3
-tuck + f1 3
-tuck + f3 3
-tuck + f5 3
-tuck + f7 3
-tuck + f9 3
-tuck + f11 3
-tuck + f13 3
-tuck + f15 3
-tuck + f17 3
-tuck + f19 3
+x-stitch-number 61
 knit - f20 3
 knit - f19 3
 knit - f18 3
@@ -50,393 +257,309 @@ knit - f3 3
 knit - f2 3
 knit - f1 3
 releasehook 3
+; carrier 4 comes in on the waste section, ready for its first pass (+)
 inhook 4
-tuck - f20 4
-tuck - f18 4
-tuck - f16 4
-tuck - f14 4
-tuck - f12 4
-tuck - f10 4
-tuck - f8 4
-tuck - f6 4
-tuck - f4 4
-tuck - f2 4
-; course 0 (+ wales 0..=19, yarn region 0)
-knit + f1 3
-knit + f2 3
-knit + f3 3
-miss + f4 3
-miss + f5 3
-miss + f6 3
-knit + f7 3
-knit + f8 3
-knit + f9 3
-miss + f10 3
-miss + f11 3
-miss + f12 3
-knit + f13 3
-knit + f14 3
-knit + f15 3
-miss + f16 3
-miss + f17 3
-miss + f18 3
-knit + f19 3
-knit + f20 3
-knit + f4 4
-knit + f5 4
-knit + f6 4
-miss + f7 4
-miss + f8 4
-miss + f9 4
-knit + f10 4
-knit + f11 4
-knit + f12 4
-miss + f13 4
-miss + f14 4
-miss + f15 4
-knit + f16 4
-knit + f17 4
-knit + f18 4
-releasehook 4
-; course 1 (- wales 1..=18, yarn region 0)
-knit - f19 3
-miss - f18 3
-miss - f17 3
-miss - f16 3
-knit - f15 3
-knit - f14 3
-knit - f13 3
-miss - f12 3
-miss - f11 3
-miss - f10 3
-knit - f9 3
-knit - f8 3
-knit - f7 3
-miss - f6 3
-miss - f5 3
-miss - f4 3
-knit - f3 3
-knit - f2 3
+x-stitch-number 55
+knit - f20 4
+knit - f19 4
 knit - f18 4
 knit - f17 4
 knit - f16 4
-miss - f15 4
-miss - f14 4
-miss - f13 4
+knit - f15 4
+knit - f14 4
+knit - f13 4
 knit - f12 4
 knit - f11 4
 knit - f10 4
-miss - f9 4
-miss - f8 4
-miss - f7 4
+knit - f9 4
+knit - f8 4
+knit - f7 4
+knit - f6 4
+knit - f5 4
+knit - f4 4
+knit - f3 4
+knit - f2 4
+knit - f1 4
+releasehook 4
+; draw thread (carrier 2)
+inhook 2
+x-stitch-number 70
+knit - f20 2
+knit - f19 2
+knit - f18 2
+knit - f17 2
+knit - f16 2
+knit - f15 2
+knit - f14 2
+knit - f13 2
+knit - f12 2
+knit - f11 2
+knit - f10 2
+knit - f9 2
+knit - f8 2
+knit - f7 2
+knit - f6 2
+knit - f5 2
+knit - f4 2
+knit - f3 2
+knit - f2 2
+knit - f1 2
+releasehook 2
+outhook 2
+; the garment: its first course knits on the draw-thread loops
+; course 0 (+ wales 0..=19, yarn region 0)
+x-stitch-number 61
+knit + f1 3
+knit + f2 3
+knit + f3 3
+knit + f7 3
+knit + f8 3
+knit + f9 3
+knit + f13 3
+knit + f14 3
+knit + f15 3
+knit + f19 3
+knit + f20 3
+x-stitch-number 55
+knit + f4 4
+knit + f5 4
+knit + f6 4
+knit + f10 4
+knit + f11 4
+knit + f12 4
+knit + f16 4
+knit + f17 4
+knit + f18 4
+; course 1 (- wales 1..=18, yarn region 0)
+x-stitch-number 61
+knit - f19 3
+knit - f15 3
+knit - f14 3
+knit - f13 3
+knit - f9 3
+knit - f8 3
+knit - f7 3
+knit - f3 3
+knit - f2 3
+x-stitch-number 55
+knit - f18 4
+knit - f17 4
+knit - f16 4
+knit - f12 4
+knit - f11 4
+knit - f10 4
 knit - f6 4
 knit - f5 4
 knit - f4 4
 ; course 2 (+ wales 2..=17, yarn region 0)
+x-stitch-number 61
 knit + f3 3
-miss + f4 3
-miss + f5 3
-miss + f6 3
 knit + f7 3
 knit + f8 3
 knit + f9 3
-miss + f10 3
-miss + f11 3
-miss + f12 3
 knit + f13 3
 knit + f14 3
 knit + f15 3
+x-stitch-number 55
 knit + f4 4
 knit + f5 4
 knit + f6 4
-miss + f7 4
-miss + f8 4
-miss + f9 4
 knit + f10 4
 knit + f11 4
 knit + f12 4
-miss + f13 4
-miss + f14 4
-miss + f15 4
 knit + f16 4
 knit + f17 4
 knit + f18 4
 ; course 3 (- wales 3..=16, yarn region 0)
+x-stitch-number 61
 knit - f15 3
 knit - f14 3
 knit - f13 3
-miss - f12 3
-miss - f11 3
-miss - f10 3
 knit - f9 3
 knit - f8 3
 knit - f7 3
+x-stitch-number 55
 knit - f17 4
 knit - f16 4
-miss - f15 4
-miss - f14 4
-miss - f13 4
 knit - f12 4
 knit - f11 4
 knit - f10 4
-miss - f9 4
-miss - f8 4
-miss - f7 4
 knit - f6 4
 knit - f5 4
 knit - f4 4
 ; course 4 (+ wales 4..=15, yarn region 0)
+x-stitch-number 61
 knit + f7 3
 knit + f8 3
 knit + f9 3
-miss + f10 3
-miss + f11 3
-miss + f12 3
 knit + f13 3
 knit + f14 3
 knit + f15 3
+x-stitch-number 55
 knit + f5 4
 knit + f6 4
-miss + f7 4
-miss + f8 4
-miss + f9 4
 knit + f10 4
 knit + f11 4
 knit + f12 4
-miss + f13 4
-miss + f14 4
-miss + f15 4
 knit + f16 4
 ; course 5 (- wales 5..=14, yarn region 0)
+x-stitch-number 61
 knit - f15 3
 knit - f14 3
 knit - f13 3
-miss - f12 3
-miss - f11 3
-miss - f10 3
 knit - f9 3
 knit - f8 3
 knit - f7 3
+x-stitch-number 55
 knit - f12 4
 knit - f11 4
 knit - f10 4
-miss - f9 4
-miss - f8 4
-miss - f7 4
 knit - f6 4
 ; course 6 (+ wales 6..=13, yarn region 0)
+x-stitch-number 61
 knit + f7 3
 knit + f8 3
 knit + f9 3
-miss + f10 3
-miss + f11 3
-miss + f12 3
 knit + f13 3
 knit + f14 3
+x-stitch-number 55
 knit + f10 4
 knit + f11 4
 knit + f12 4
 ; course 7 (- wales 5..=14, yarn region 0)
+x-stitch-number 61
 miss + f15 3
 knit - f15 3
 knit - f14 3
 knit - f13 3
-miss - f12 3
-miss - f11 3
-miss - f10 3
 knit - f9 3
 knit - f8 3
 knit - f7 3
+x-stitch-number 55
 knit - f12 4
 knit - f11 4
 knit - f10 4
-miss - f9 4
-miss - f8 4
-miss - f7 4
 knit - f6 4
 ; course 8 (+ wales 4..=15, yarn region 0)
+x-stitch-number 61
 knit + f7 3
 knit + f8 3
 knit + f9 3
-miss + f10 3
-miss + f11 3
-miss + f12 3
 knit + f13 3
 knit + f14 3
 knit + f15 3
+x-stitch-number 55
 miss - f5 4
 knit + f5 4
 knit + f6 4
-miss + f7 4
-miss + f8 4
-miss + f9 4
 knit + f10 4
 knit + f11 4
 knit + f12 4
-miss + f13 4
-miss + f14 4
-miss + f15 4
 knit + f16 4
 ; course 9 (- wales 3..=16, yarn region 0)
+x-stitch-number 61
 knit - f15 3
 knit - f14 3
 knit - f13 3
-miss - f12 3
-miss - f11 3
-miss - f10 3
 knit - f9 3
 knit - f8 3
 knit - f7 3
+x-stitch-number 55
 miss + f17 4
 knit - f17 4
 knit - f16 4
-miss - f15 4
-miss - f14 4
-miss - f13 4
 knit - f12 4
 knit - f11 4
 knit - f10 4
-miss - f9 4
-miss - f8 4
-miss - f7 4
 knit - f6 4
 knit - f5 4
 knit - f4 4
 ; course 10 (+ wales 2..=17, yarn region 0)
+x-stitch-number 61
 miss - f3 3
 knit + f3 3
-miss + f4 3
-miss + f5 3
-miss + f6 3
 knit + f7 3
 knit + f8 3
 knit + f9 3
-miss + f10 3
-miss + f11 3
-miss + f12 3
 knit + f13 3
 knit + f14 3
 knit + f15 3
+x-stitch-number 55
 knit + f4 4
 knit + f5 4
 knit + f6 4
-miss + f7 4
-miss + f8 4
-miss + f9 4
 knit + f10 4
 knit + f11 4
 knit + f12 4
-miss + f13 4
-miss + f14 4
-miss + f15 4
 knit + f16 4
 knit + f17 4
 knit + f18 4
 ; course 11 (- wales 1..=18, yarn region 0)
+x-stitch-number 61
 miss + f19 3
 knit - f19 3
-miss - f18 3
-miss - f17 3
-miss - f16 3
 knit - f15 3
 knit - f14 3
 knit - f13 3
-miss - f12 3
-miss - f11 3
-miss - f10 3
 knit - f9 3
 knit - f8 3
 knit - f7 3
-miss - f6 3
-miss - f5 3
-miss - f4 3
 knit - f3 3
 knit - f2 3
+x-stitch-number 55
 knit - f18 4
 knit - f17 4
 knit - f16 4
-miss - f15 4
-miss - f14 4
-miss - f13 4
 knit - f12 4
 knit - f11 4
 knit - f10 4
-miss - f9 4
-miss - f8 4
-miss - f7 4
 knit - f6 4
 knit - f5 4
 knit - f4 4
 ; course 12 (+ wales 0..=19, yarn region 0)
+x-stitch-number 61
 miss - f1 3
 knit + f1 3
 knit + f2 3
 knit + f3 3
-miss + f4 3
-miss + f5 3
-miss + f6 3
 knit + f7 3
 knit + f8 3
 knit + f9 3
-miss + f10 3
-miss + f11 3
-miss + f12 3
 knit + f13 3
 knit + f14 3
 knit + f15 3
-miss + f16 3
-miss + f17 3
-miss + f18 3
 knit + f19 3
 knit + f20 3
+x-stitch-number 55
 knit + f4 4
 knit + f5 4
 knit + f6 4
-miss + f7 4
-miss + f8 4
-miss + f9 4
 knit + f10 4
 knit + f11 4
 knit + f12 4
-miss + f13 4
-miss + f14 4
-miss + f15 4
 knit + f16 4
 knit + f17 4
 knit + f18 4
 ; course 13 (- wales 0..=19, yarn region 0)
+x-stitch-number 61
 knit - f20 3
 knit - f19 3
-miss - f18 3
-miss - f17 3
-miss - f16 3
 knit - f15 3
 knit - f14 3
 knit - f13 3
-miss - f12 3
-miss - f11 3
-miss - f10 3
 knit - f9 3
 knit - f8 3
 knit - f7 3
-miss - f6 3
-miss - f5 3
-miss - f4 3
 knit - f3 3
 knit - f2 3
 knit - f1 3
+x-stitch-number 55
 knit - f18 4
 knit - f17 4
 knit - f16 4
-miss - f15 4
-miss - f14 4
-miss - f13 4
 knit - f12 4
 knit - f11 4
 knit - f10 4
-miss - f9 4
-miss - f8 4
-miss - f7 4
 knit - f6 4
 knit - f5 4
 knit - f4 4
@@ -444,6 +567,7 @@ knit - f4 4
 outhook 3
 outhook 4
 inhook 1
+x-stitch-number 70
 knit - f20 1
 knit - f19 1
 knit - f18 1

@@ -114,10 +114,18 @@ pub fn validate(
                         if !active.contains(&c) {
                             return Err(invalid(format!("carrier {c} is taken out but is not in")));
                         }
-                        if hook.is_some_and(|(h, ..)| h == c) {
-                            return Err(invalid(format!(
-                                "carrier {c} leaves while still on the hook"
-                            )));
+                        match hook {
+                            Some((h, ..)) if h == c => {
+                                return Err(invalid(format!(
+                                    "carrier {c} leaves while still on the hook"
+                                )));
+                            }
+                            Some((h, ..)) if matches!(op, YarnOp::Outhook(_)) => {
+                                return Err(invalid(format!(
+                                    "outhook {c} while carrier {h} is on the yarn-inserting hook: outhook needs the hook"
+                                )));
+                            }
+                            _ => {}
                         }
                         active.retain(|&a| a != c);
                     }

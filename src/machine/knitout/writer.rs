@@ -16,7 +16,8 @@
 //!   when the program needs the hook free sooner (another carrier comes in, a pass would reach
 //!   the hook, the yarn leaves), it is released early, never before the yarn has knitted
 //!   [`MIN_LOOPS_BEFORE_RELEASE`] loops: a map that would need that is refused;
-//! - each course: one pass per carrier (firm first) in the course's direction over that
+//! - each course: one pass per carrier (firm first; carriers coming in go last, the one with
+//!   more stitches first) in the course's direction over that
 //!   carrier's stitches only (the other carrier's needles are passed without an operation); a
 //!   needle that never held a loop gets a tuck instead of a knit; a carrier on the wrong side
 //!   of its first needle gets a kickback (a miss the other way, a pass of its own) first;
@@ -47,7 +48,8 @@ pub fn from_map(
     profile: &MachineProfile,
     vbed: &VBedSettings,
 ) -> Result<KnitoutProgram, KnitoutError> {
-    let yarns = course_yarns(map)?;
+    let mut yarns = course_yarns(map)?;
+    let absorbed = absorb_unholdable_pieces(map, &mut yarns);
     if map.wales + 2 > u32::from(profile.needle_count) {
         return Err(KnitoutError::MapTooWide {
             machine: profile.name.clone(),
@@ -68,6 +70,9 @@ pub fn from_map(
         course: None,
     };
     w.headers();
+    for note in absorbed {
+        w.comment(note);
+    }
     let first = map.course_order[0];
     let section: Vec<i32> = (first.first_wale..=first.last_wale)
         .map(wale_needle)
@@ -104,7 +109,7 @@ pub fn from_map(
             run.last_wale,
             run.yarn_region
         ));
-        for yarn in [Yarn::Firm, Yarn::Soft] {
+        for yarn in pass_order(course_yarns, |y| w.active.contains(&vbed.carrier(y))) {
             let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
                 .zip(course_yarns)
                 .map(|(wale, &y)| (wale_needle(wale), y == yarn))
@@ -123,7 +128,6 @@ pub fn from_map(
             w.live[wale_needle(wale) as usize] = true;
         }
     }
-    w.course = None;
     w.comment(" end: carriers out, waste rows, needles dropped".to_string());
     w.take_out_all()?;
     let live: Vec<i32> = (0..w.live.len() as i32)
@@ -139,6 +143,75 @@ pub fn from_map(
         });
     }
     Ok(KnitoutProgram { lines: w.lines })
+}
+
+/// A yarn that knits fewer than [`MIN_LOOPS_BEFORE_RELEASE`] stitches between coming in and
+/// leaving (one run of courses of a yarn region) cannot be let go of by the yarn-inserting
+/// hook without pulling out: its stitches are knitted with the run's other yarn instead. The
+/// knitting map should not have such pieces (its one-stroke regions absorb pieces under ten
+/// stitches); this keeps the program knittable when it does. Returns one note per absorbed
+/// piece, for the program's comments.
+fn absorb_unholdable_pieces(map: &KnittingMap, yarns: &mut [Vec<Yarn>]) -> Vec<String> {
+    let mut notes = Vec::new();
+    for piece in map
+        .course_order
+        .chunk_by(|a, b| a.yarn_region == b.yarn_region)
+    {
+        let count = |yarns: &[Vec<Yarn>], yarn: Yarn| -> usize {
+            piece
+                .iter()
+                .map(|r| {
+                    yarns[r.course as usize]
+                        .iter()
+                        .filter(|&&y| y == yarn)
+                        .count()
+                })
+                .sum()
+        };
+        for (short, other) in [(Yarn::Soft, Yarn::Firm), (Yarn::Firm, Yarn::Soft)] {
+            let n = count(yarns, short);
+            if n == 0 || n >= MIN_LOOPS_BEFORE_RELEASE as usize || count(yarns, other) == 0 {
+                continue;
+            }
+            for r in piece {
+                for y in &mut yarns[r.course as usize] {
+                    if *y == short {
+                        *y = other;
+                    }
+                }
+            }
+            notes.push(format!(
+                " knitd: yarn region {} from course {}: its {} yarn has {n} stitch(es), too few for the yarn-inserting hook to let go of; the {} yarn knits them",
+                piece[0].yarn_region,
+                piece[0].course,
+                short.name(),
+                other.name()
+            ));
+        }
+    }
+    notes
+}
+
+/// The order of a course's passes: firm first, except that carriers coming in on the
+/// yarn-inserting hook in this course go after the carriers already in, the one with more
+/// stitches in the course first: each yarn on the hook then knits as many loops as it can
+/// before the next carrier needs the hook (a short yarn region, whose first course has few
+/// stitches of a yarn, would otherwise have to let go of a yarn after a single loop).
+fn pass_order(course_yarns: &[Yarn], is_in: impl Fn(Yarn) -> bool) -> Vec<Yarn> {
+    let mut order: Vec<Yarn> = [Yarn::Firm, Yarn::Soft]
+        .into_iter()
+        .filter(|&y| course_yarns.contains(&y))
+        .collect();
+    let stitches = |y: Yarn| course_yarns.iter().filter(|&&c| c == y).count();
+    // Stable: equal keys keep firm first.
+    order.sort_by_key(|&y| {
+        if is_in(y) {
+            (false, std::cmp::Reverse(0))
+        } else {
+            (true, std::cmp::Reverse(stitches(y)))
+        }
+    });
+    order
 }
 
 /// The carriers of the first yarn region, firm first, each with the direction of its first
@@ -186,7 +259,8 @@ struct Writer<'a> {
     stitch: Option<u8>,
     /// Where each carrier is, in half-needles (2n+1 = just right of needle n).
     position: std::collections::BTreeMap<u8, i32>,
-    /// The map course being written (for errors), `None` at the start and the end.
+    /// The map course being written or, at the end, the last one (for errors); `None` at the
+    /// start.
     course: Option<u32>,
 }
 
@@ -452,10 +526,13 @@ impl Writer<'_> {
         self.take_out_all()
     }
 
-    /// `outhook c` (its hook let go first).
+    /// `outhook c`: the yarn-inserting hook takes the yarn out, so whichever carrier it holds
+    /// (this one or another) is let go of first.
     fn take_out(&mut self, c: u8) -> Result<(), KnitoutError> {
         if self.hooked == Some(c) {
             self.free_hook("its yarn leaves")?;
+        } else {
+            self.free_hook(&format!("carrier {c} leaves, and outhook needs the hook"))?;
         }
         self.yarn(YarnOp::Outhook(c));
         self.active.retain(|&a| a != c);
@@ -570,7 +647,12 @@ mod tests {
                 _ => None,
             })
             .collect();
-        let (w, d, f, s) = (v.waste_carrier, v.draw_carrier, v.firm_carrier, v.soft_carrier);
+        let (w, d, f, s) = (
+            v.waste_carrier,
+            v.draw_carrier,
+            v.firm_carrier,
+            v.soft_carrier,
+        );
         assert_eq!(
             yarn_ops[..10],
             [
@@ -641,6 +723,10 @@ mod tests {
                 "inhook 1\nknit - f2 1\nknit + f3 1\nreleasehook 1\nouthook 1\n",
                 "hook",
             ),
+            (
+                "in 2\nknit - f1 2\ninhook 1\nknit - f2 1\nknit - f1 1\nouthook 2\n",
+                "outhook needs the hook",
+            ),
             ("in 4\n", "Carriers"),
             ("in 1\nknit + f1 1\n", "still in"),
             (
@@ -683,6 +769,67 @@ mod tests {
         assert_eq!(
             crate::machine::shima::program_steps(&courses).unwrap(),
             steps(&prog).unwrap()
+        );
+    }
+
+    #[test]
+    fn a_yarn_piece_too_short_for_the_hook_is_knitted_with_the_other_yarn() {
+        // Region 1 is a single-wale spire of two courses, one soft and one firm stitch (as a
+        // plane-source map can have): each yarn alone would leave the hook after one loop.
+        let runs = [
+            (Direction::Right, 0, 5, 0),
+            (Direction::Left, 0, 5, 0),
+            (Direction::Right, 7, 7, 1),
+            (Direction::Left, 7, 7, 1),
+        ];
+        let map = synthetic::from_runs(
+            8,
+            &runs,
+            |c, _| {
+                if c == 2 {
+                    Yarn::Soft
+                } else {
+                    Yarn::Firm
+                }
+            },
+        );
+        let (p, v) = svr();
+        let prog = from_map(&map, &p, &v).unwrap();
+        let report = validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+        assert!(report.fewest_loops_at_release >= Some(MIN_LOOPS_BEFORE_RELEASE));
+        let text = prog.to_text();
+        assert!(
+            text.contains("yarn region 1 from course 2: its soft yarn has 1 stitch(es)"),
+            "{text}"
+        );
+        // Both stitches of the spire are knitted by the firm carrier.
+        let spire: Vec<u8> = garment_passes(&prog)
+            .iter()
+            .filter(|p| p.ops.iter().any(|o| o.1.number == 8))
+            .flat_map(|p| p.carriers.clone())
+            .filter(|&c| c != v.waste_carrier)
+            .collect();
+        assert!(
+            !spire.is_empty() && spire.iter().all(|&c| c == v.firm_carrier),
+            "{spire:?}"
+        );
+        // A piece of a single stitch in all cannot be held: refused, naming the carrier.
+        let lone = synthetic::from_runs(
+            8,
+            &[(Direction::Right, 0, 5, 0), (Direction::Left, 2, 2, 1)],
+            |_, _| Yarn::Firm,
+        );
+        let err = from_map(&lone, &p, &v).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                KnitoutError::YarnPieceTooShort {
+                    carrier: 3,
+                    knits: 1,
+                    ..
+                }
+            ),
+            "{err}"
         );
     }
 
