@@ -17,10 +17,14 @@ pub fn write_atomic_with(
     path: &Path,
     fill: impl FnOnce(&mut File) -> io::Result<()>,
 ) -> io::Result<()> {
+    use std::os::unix::fs::PermissionsExt;
     let dir = parent_dir(path);
+    // 0666 minus the process umask, like any file a program creates (a temporary file alone
+    // would be 0600, and plan files would not be readable by the group `UMask=0027` allows).
     let mut tmp = tempfile::Builder::new()
         .prefix(".knitd-")
         .suffix(".part")
+        .permissions(fs::Permissions::from_mode(0o666))
         .tempfile_in(&dir)?;
     fill(tmp.as_file_mut())?;
     tmp.as_file_mut().flush()?;
@@ -68,6 +72,19 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("out.txt")]);
+    }
+
+    #[test]
+    fn files_get_the_umask_mode_not_the_temporary_files_0600() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("plan.json");
+        write_atomic(&path, b"{}").unwrap();
+        let mode = fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+        // Whatever the test's umask, group and others get what it allows (0600 would not).
+        let umask = nix::sys::stat::umask(nix::sys::stat::Mode::from_bits_truncate(0o022));
+        nix::sys::stat::umask(umask);
+        assert_eq!(mode, 0o666 & !umask.bits(), "mode {mode:o}");
     }
 
     #[test]

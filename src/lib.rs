@@ -29,4 +29,5 @@ pub mod pipeline;
 pub mod progress;
 pub mod render;
 pub mod stitch;
+pub mod text;
 pub mod tiling;

@@ -499,6 +499,26 @@ pub fn plan(
     })
 }
 
+/// Peak memory (bytes) that planning `design` is expected to need, from its size: the stitch
+/// count (garment area over the stitch size) and the triangle count. The service refuses a
+/// design whose estimate exceeds its planning budget before it starts. The factors were
+/// measured as the peak resident size of `knitd plan` on sheets and hemispheres (docs/daemon.md,
+/// "Planning limits"), with a margin.
+pub fn estimate_plan_memory(design: &Design) -> u64 {
+    const BASE: f64 = 64.0 * (1 << 20) as f64;
+    const PER_STITCH: f64 = 800.0;
+    const PER_TRIANGLE: f64 = 4000.0;
+    let k = &design.knitting;
+    let stitches = design.garment.area() / (k.stitch_width_mm * k.stitch_height_mm);
+    let triangles = design.garment.triangle_count() as f64;
+    let bytes = BASE + PER_STITCH * stitches + PER_TRIANGLE * triangles;
+    if bytes.is_finite() {
+        bytes.min(u64::MAX as f64) as u64
+    } else {
+        u64::MAX
+    }
+}
+
 /// The float limit: the smallest `max_float` of the machines the design targets.
 fn max_float_of_targets(design: &Design, config: &PlanConfig) -> Result<u32, PlanError> {
     let mut limit = u32::MAX;

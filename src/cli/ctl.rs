@@ -80,8 +80,8 @@ pub enum CtlCommand {
         /// States to wait for, comma-separated (e.g. planned,failed).
         #[arg(long = "for", value_delimiter = ',', required = true)]
         states: Vec<String>,
-        /// Give up after this many seconds.
-        #[arg(long, default_value_t = 600.0)]
+        /// Give up after this many seconds (at most a year).
+        #[arg(long, default_value_t = 600.0, value_parser = super::parse_seconds)]
         timeout: f64,
     },
 }
@@ -184,7 +184,7 @@ async fn execute(client: &ApiClient, command: CtlCommand, json: bool) -> Result<
             }
         }
         CtlCommand::Jobs => {
-            let jobs: Vec<Job> = client.get("/v1/jobs").await?;
+            let jobs = all_jobs(&client).await?;
             if json {
                 print_json(&jobs);
             } else {
@@ -254,6 +254,22 @@ async fn execute(client: &ApiClient, command: CtlCommand, json: bool) -> Result<
         _ => unreachable!("operator commands handled above"),
     }
     Ok(())
+}
+
+/// Every job, page by page (the API answers at most a page per request).
+async fn all_jobs(client: &ApiClient) -> Result<Vec<Job>, DaemonError> {
+    let page = crate::daemon::api::MAX_PAGE;
+    let mut jobs: Vec<Job> = Vec::new();
+    loop {
+        let batch: Vec<Job> = client
+            .get(&format!("/v1/jobs?offset={}&limit={page}", jobs.len()))
+            .await?;
+        let last = (batch.len() as u64) < page;
+        jobs.extend(batch);
+        if last {
+            return Ok(jobs);
+        }
+    }
 }
 
 async fn wait(

@@ -18,8 +18,8 @@ pub struct Args {
     /// Design folder to drop into the inbox.
     #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/default"))]
     pub design: PathBuf,
-    /// Give up after this many seconds.
-    #[arg(long, default_value_t = 600.0)]
+    /// Give up after this many seconds (at most a year).
+    #[arg(long, default_value_t = 600.0, value_parser = super::parse_seconds)]
     pub timeout: f64,
 }
 
@@ -90,7 +90,8 @@ pub fn run(args: Args) -> miette::Result<()> {
         .map_err(|e| miette::miette!("cannot start the async runtime: {e}"))?;
     let deadline = Instant::now() + Duration::from_secs_f64(args.timeout.max(1.0));
     let result = runtime.block_on(async {
-        let svc = service::start(config, backends::builtin()).await?;
+        let backends = backends::builtin(&config)?;
+        let svc = service::start(config, backends).await?;
         let outcome = drive(&svc, &args.design, &dir, deadline).await;
         svc.stop().await;
         outcome

@@ -38,6 +38,20 @@ pub enum Command {
     Demo(demo::Args),
     /// Benchmarks that print figures.
     Bench(bench::Args),
+    /// Plan one design as a child of `knitd serve` (internal: the service runs it).
+    #[command(name = "plan-worker", hide = true)]
+    PlanWorker(crate::daemon::worker::WorkerArgs),
+}
+
+/// A number of seconds on the command line: finite, not negative, at most a year (so that it
+/// always fits a `Duration`; "inf" is refused with a message instead of a panic).
+pub fn parse_seconds(text: &str) -> Result<f64, String> {
+    let max = crate::daemon::config::MAX_CONFIG_SECONDS;
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && (0.0..=max).contains(&v) => Ok(v),
+        Ok(_) => Err(format!("must be a number of seconds from 0 to {max} (a year)")),
+        Err(e) => Err(format!("not a number of seconds: {e}")),
+    }
 }
 
 /// How log lines are written (to stderr, so stdout stays clean for `--json` output and paths).
@@ -54,12 +68,43 @@ pub fn init_logging(style: LogStyle) {
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let builder = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr);
+        .with_writer(|| LogWriter);
     // A second call (tests driving several commands in one process) keeps the first logger.
     let _ = match style {
         LogStyle::Text => builder.try_init(),
         LogStyle::Json => builder.json().try_init(),
     };
+}
+
+/// The progress bar on the terminal, if one is showing: log lines are printed above it instead
+/// of through it.
+static PROGRESS_BAR: std::sync::Mutex<Option<indicatif::ProgressBar>> = std::sync::Mutex::new(None);
+
+/// Shows `bar` as the terminal's progress bar (`None` when it is gone).
+pub fn set_progress_bar(bar: Option<indicatif::ProgressBar>) {
+    *PROGRESS_BAR.lock().unwrap_or_else(|p| p.into_inner()) = bar;
+}
+
+/// stderr for log lines: each line is written with the progress bar, if any, lifted out of the
+/// way (indicatif's `suspend`) and drawn again below it.
+struct LogWriter;
+
+impl std::io::Write for LogWriter {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let bar = PROGRESS_BAR
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
+        match bar {
+            Some(bar) => bar.suspend(|| std::io::stderr().write_all(buf))?,
+            None => std::io::stderr().write_all(buf)?,
+        }
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        std::io::stderr().flush()
+    }
 }
 
 /// Runs the parsed command line.
@@ -76,5 +121,6 @@ pub fn run(cli: Cli) -> miette::Result<()> {
         Command::Ctl(args) => ctl::run(args),
         Command::Demo(args) => demo::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::PlanWorker(args) => std::process::exit(crate::daemon::worker::run_worker(&args)),
     }
 }

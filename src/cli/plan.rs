@@ -59,28 +59,57 @@ impl TerminalProgress {
         } else {
             ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr())
         };
-        let style =
-            ProgressStyle::with_template("{spinner} {prefix:>12} [{bar:30}] {pos}/{len} {elapsed}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> ");
-        bar.set_style(style);
+        bar.set_style(Self::spinner_style());
         bar.enable_steady_tick(Duration::from_millis(200));
+        crate::cli::set_progress_bar(Some(bar.clone()));
         TerminalProgress { bar }
     }
 
+    /// A stage that reports its work: a bar with the count.
+    fn bar_style() -> ProgressStyle {
+        ProgressStyle::with_template("{spinner} {prefix:>14} [{bar:30}] {pos}/{len} {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ")
+    }
+
+    /// A stage of one indivisible step: a spinner with the time it has taken so far (a bar
+    /// at 0/1 for its whole run says nothing).
+    fn spinner_style() -> ProgressStyle {
+        ProgressStyle::with_template("{spinner} {prefix:>14} {elapsed}")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner())
+    }
+
     fn done(&self) {
+        crate::cli::set_progress_bar(None);
         self.bar.finish_and_clear();
+    }
+}
+
+impl Drop for TerminalProgress {
+    fn drop(&mut self) {
+        // On an error the bar goes too, before miette prints the report.
+        self.done();
     }
 }
 
 impl Progress for TerminalProgress {
     fn stage(&self, name: &str, total: u64) {
         self.bar.set_prefix(name.to_string());
+        self.bar.set_style(if total > 1 {
+            Self::bar_style()
+        } else {
+            Self::spinner_style()
+        });
         self.bar.set_length(total.max(1));
         self.bar.set_position(0);
+        self.bar.reset_elapsed();
     }
 
     fn advance(&self, done: u64) {
+        // A stage whose estimate of its work was low must not show 322/4.
+        if done > self.bar.length().unwrap_or(0) {
+            self.bar.set_length(done);
+        }
         self.bar.set_position(done);
     }
 

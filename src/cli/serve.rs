@@ -27,7 +27,8 @@ pub fn run(args: Args) -> miette::Result<()> {
         .build()
         .map_err(|e| miette::miette!("cannot start the async runtime: {e}"))?;
     let result = runtime.block_on(async move {
-        let svc = service::start(config, backends::builtin()).await?;
+        let backends = backends::builtin(&config)?;
+        let svc = service::start(config, backends).await?;
         wait_for_stop_signal().await?;
         tracing::info!("stop requested");
         svc.stop().await;

@@ -22,6 +22,7 @@ use crate::machine::control::OperatorCommand;
 
 use super::error::DaemonError;
 use super::knitting::{DaemonEvent, MachineHub, MachineView};
+use super::planning::{self, PlanningCancels};
 use super::store::{Delivery, Job, Store};
 
 /// What the handlers share.
@@ -31,6 +32,10 @@ pub struct ApiState {
     pub hub: Arc<MachineHub>,
     pub events: broadcast::Sender<DaemonEvent>,
     pub token: Option<String>,
+    /// Cancel requests of jobs still being planned.
+    pub cancels: Arc<PlanningCancels>,
+    /// Where the designs of jobs that end without a plan go.
+    pub failed_dir: std::path::PathBuf,
 }
 
 /// `GET /v1/status`.
@@ -69,6 +74,22 @@ pub struct ErrorBody {
     pub error: String,
     pub help: Option<String>,
 }
+
+/// `GET /v1/jobs` query: a page of the job list, oldest first.
+#[derive(Debug, Deserialize)]
+pub struct JobsQuery {
+    #[serde(default)]
+    pub offset: u64,
+    /// Jobs per page (default [`DEFAULT_PAGE`], at most [`MAX_PAGE`]).
+    pub limit: Option<u64>,
+}
+
+/// Jobs in one `GET /v1/jobs` page unless `limit` says otherwise.
+pub const DEFAULT_PAGE: u64 = 100;
+/// The largest page: a response stays a few MB however many jobs the store holds.
+pub const MAX_PAGE: u64 = 1000;
+/// The header with the number of jobs in all pages.
+pub const TOTAL_HEADER: &str = "x-total-count";
 
 /// `GET /v1/events` query.
 #[derive(Debug, Deserialize)]
@@ -115,8 +136,68 @@ pub fn router(state: ApiState) -> Router {
         .route("/v1/jobs/{id}/command", post(command))
         .route("/v1/machines", get(machines))
         .route("/v1/events", get(events))
+        .fallback(no_such_route)
         .layer(middleware::from_fn_with_state(state.clone(), auth))
+        .layer(middleware::from_fn(errors_as_json))
         .with_state(state)
+}
+
+async fn no_such_route(uri: axum::http::Uri) -> Response {
+    let body = ErrorBody {
+        error: format!(
+            "no such endpoint: {}",
+            crate::text::quote(uri.path())
+        ),
+        help: Some("docs/daemon.md lists the endpoints of the control API".into()),
+    };
+    (StatusCode::NOT_FOUND, Json(body)).into_response()
+}
+
+/// Every error the API answers is `{"error": …, "help": …}`: axum's own rejections (a body
+/// that is not the JSON the endpoint takes, a path it cannot parse, a wrong method) are plain
+/// text, so they are rewrapped here, in one place for every route.
+async fn errors_as_json(request: Request, next: Next) -> Response {
+    let response = next.run(request).await;
+    let status = response.status();
+    let is_json = response
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/json"));
+    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        return response;
+    }
+    let (parts, body) = response.into_parts();
+    let text = axum::body::to_bytes(body, 16 * 1024)
+        .await
+        .map(|b| String::from_utf8_lossy(&b).into_owned())
+        .unwrap_or_default();
+    let error = if text.trim().is_empty() {
+        status
+            .canonical_reason()
+            .unwrap_or("request failed")
+            .to_string()
+    } else {
+        crate::text::quote(text.trim())
+    };
+    let help = match status {
+        StatusCode::METHOD_NOT_ALLOWED => "docs/daemon.md gives the method of each endpoint",
+        StatusCode::UNSUPPORTED_MEDIA_TYPE => "send the body as JSON with Content-Type: application/json",
+        _ if status.is_client_error() => "docs/daemon.md describes each endpoint's path and body",
+        _ => "see the service log (journalctl -u knitd) for the cause",
+    };
+    let mut out = (
+        status,
+        Json(ErrorBody {
+            error,
+            help: Some(help.into()),
+        }),
+    )
+        .into_response();
+    if let Some(allow) = parts.headers.get(header::ALLOW) {
+        out.headers_mut().insert(header::ALLOW, allow.clone());
+    }
+    out
 }
 
 /// Constant-time comparison, so the token cannot be guessed byte by byte from timings.
@@ -165,8 +246,14 @@ async fn status(State(s): State<ApiState>) -> Result<Json<StatusView>, ApiError>
     }))
 }
 
-async fn jobs(State(s): State<ApiState>) -> Result<Json<Vec<Job>>, ApiError> {
-    Ok(Json(s.store.jobs()?))
+async fn jobs(
+    State(s): State<ApiState>,
+    Query(q): Query<JobsQuery>,
+) -> Result<impl IntoResponse, ApiError> {
+    let limit = q.limit.unwrap_or(DEFAULT_PAGE).clamp(1, MAX_PAGE);
+    let total: u64 = s.store.counts()?.iter().map(|(_, n)| n).sum();
+    let page = s.store.jobs_page(q.offset, limit)?;
+    Ok(([(TOTAL_HEADER, total.to_string())], Json(page)))
 }
 
 async fn job(
@@ -199,7 +286,21 @@ async fn command(
     Path(id): Path<String>,
     Json(cmd): Json<OperatorCommand>,
 ) -> Result<(StatusCode, Json<Job>), ApiError> {
-    s.hub.command(&id, cmd).await?;
+    let unplanned = matches!(cmd, OperatorCommand::Cancel) && {
+        let (store, cancels, failed) = (Arc::clone(&s.store), Arc::clone(&s.cancels), s.failed_dir.clone());
+        let id = id.clone();
+        // Moving a design folder is blocking file work: off the runtime.
+        tokio::task::spawn_blocking(move || {
+            planning::cancel_unplanned(&id, &store, &cancels, &failed)
+        })
+        .await
+        .map_err(|e| DaemonError::Client {
+            message: format!("cancel task failed: {e}"),
+        })??
+    };
+    if !unplanned {
+        s.hub.command(&id, cmd).await?;
+    }
     Ok((StatusCode::ACCEPTED, Json(s.store.job(&id)?)))
 }
 

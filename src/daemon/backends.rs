@@ -3,7 +3,7 @@
 //! (`crate::machine::brother::session::run_job`), with the built-in mock machine
 //! (`crate::mock::MockMachine` on a pseudo-terminal) for machines configured as `port = "mock"`.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -16,7 +16,10 @@ use crate::machine::control::{KnitEvent, OperatorCommand};
 use crate::mock::{MockConfig, MockMachine};
 use crate::progress::Progress;
 
+use super::config::{Config, PlanningConfig};
+use super::error::DaemonError;
 use super::knitting::{KnitRequest, KnitResult, Knitter};
+use super::worker::{ChildPlanner, PlanLimits};
 use super::planning::{PlanFailure, PlanOutcome, Planner};
 use super::service::Backends;
 
@@ -27,15 +30,31 @@ pub const MOCK_PORT: &str = "mock";
 /// session stops (the job becomes interrupted and can be resumed).
 pub const MOCK_CARRIAGE_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// The backends of this build.
-pub fn builtin() -> Backends {
-    Backends {
-        planner: Arc::new(PipelinePlanner),
+/// The backends of this build: planning in `knitd plan-worker` children of this executable
+/// with the configured limits and site configuration, knitting on Brother machines.
+pub fn builtin(config: &Config) -> Result<Backends, DaemonError> {
+    let exe = std::env::current_exe().map_err(|e| DaemonError::io("find", "the knitd executable", e))?;
+    Ok(Backends {
+        planner: Arc::new(child_planner(exe, &config.planning)),
         knitter: Arc::new(BrotherKnitter),
+    })
+}
+
+/// The child-process planner for a `[planning]` section, running `exe` (the knitd binary).
+pub fn child_planner(exe: PathBuf, planning: &PlanningConfig) -> ChildPlanner {
+    ChildPlanner {
+        exe,
+        patterns: planning.patterns.clone(),
+        machines: planning.machines.clone(),
+        limits: PlanLimits {
+            memory_bytes: planning.memory_limit_mb.saturating_mul(1 << 20),
+            time: Duration::from_secs_f64(planning.time_limit_seconds),
+        },
     }
 }
 
-/// Plans with the design pipeline and the bundled pattern library and machine profiles.
+/// Plans in this process with the design pipeline and the bundled pattern library and machine
+/// profiles (tests and tools; the service plans in child processes, [`ChildPlanner`]).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct PipelinePlanner;
 

@@ -22,6 +22,9 @@ pub struct ApiClient {
     pub token: Option<String>,
 }
 
+/// The largest answer the client reads (a page of jobs with bounded texts is far smaller).
+const MAX_RESPONSE_BYTES: usize = 64 << 20;
+
 fn client_err(message: impl std::fmt::Display) -> DaemonError {
     DaemonError::Client {
         message: message.to_string(),
@@ -108,7 +111,11 @@ impl ApiClient {
             .transpose()
             .map_err(client_err)?;
         let (status, incoming, _conn) = self.send(method, path, body).await?;
-        let bytes = incoming.collect().await.map_err(client_err)?.to_bytes();
+        let bytes = http_body_util::Limited::new(incoming, MAX_RESPONSE_BYTES)
+            .collect()
+            .await
+            .map_err(|e| client_err(format!("reading the answer: {e}")))?
+            .to_bytes();
         if !status.is_success() {
             let (message, hint) = match serde_json::from_slice::<ErrorBody>(&bytes) {
                 Ok(e) => (e.error, e.help.unwrap_or_default()),

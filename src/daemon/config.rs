@@ -63,12 +63,25 @@ pub enum WatchMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlanningConfig {
-    /// Designs planned at the same time (each in its own worker thread).
+    /// Designs planned at the same time (each in its own child process).
     pub workers: usize,
     /// A design whose planning was cut short (daemon killed) this many times is failed
     /// instead of planned again, so one poisonous design cannot crash-loop the service.
     pub max_attempts: u32,
+    /// Memory one planning process may use (MiB); a design estimated to need more is refused
+    /// before planning starts.
+    pub memory_limit_mb: u64,
+    /// Wall-clock seconds one design may take to plan before its process is stopped.
+    pub time_limit_seconds: f64,
+    /// The site's SJJ pattern library; unset: the bundled `config/patterns.toml`.
+    pub patterns: Option<PathBuf>,
+    /// The site's machine profiles; unset: the bundled `config/machines.toml`.
+    pub machines: Option<PathBuf>,
 }
+
+/// The longest duration a config may give (a year): far beyond any real setting, and safely
+/// inside what `Duration` can hold.
+pub const MAX_CONFIG_SECONDS: f64 = 365.0 * 24.0 * 3600.0;
 
 /// Delivery of DAT files to the Shima share.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -90,6 +103,10 @@ pub struct ApiConfig {
     pub listen: SocketAddr,
     /// Bearer token required on every request when set.
     pub token: Option<String>,
+    /// Connections served at once; more wait in the listen backlog.
+    pub max_connections: usize,
+    /// A client must send its request headers within this many seconds.
+    pub header_timeout_seconds: f64,
 }
 
 /// Logging.
@@ -158,6 +175,10 @@ impl Default for PlanningConfig {
         PlanningConfig {
             workers: 1,
             max_attempts: 3,
+            memory_limit_mb: 8192,
+            time_limit_seconds: 7200.0,
+            patterns: None,
+            machines: None,
         }
     }
 }
@@ -177,6 +198,8 @@ impl Default for ApiConfig {
         ApiConfig {
             listen: SocketAddr::from(([127, 0, 0, 1], 7878)),
             token: None,
+            max_connections: 256,
+            header_timeout_seconds: 10.0,
         }
     }
 }
@@ -228,8 +251,15 @@ impl Config {
         anchor(&mut self.paths.state);
         anchor(&mut self.paths.output);
         anchor(&mut self.paths.failed);
-        if let Some(dir) = self.share.dir.as_mut() {
-            anchor(dir);
+        for path in [
+            self.share.dir.as_mut(),
+            self.planning.patterns.as_mut(),
+            self.planning.machines.as_mut(),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            anchor(path);
         }
     }
 
@@ -252,9 +282,34 @@ impl Config {
                 self.share.retry_initial_seconds,
             ),
             ("share.retry_max_seconds", self.share.retry_max_seconds),
+            ("planning.time_limit_seconds", self.planning.time_limit_seconds),
+            ("api.header_timeout_seconds", self.api.header_timeout_seconds),
         ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(invalid(format!("{name} must be a non-negative number")));
+            if !(value.is_finite() && (0.0..=MAX_CONFIG_SECONDS).contains(&value)) {
+                return Err(invalid(format!(
+                    "{name} must be a number of seconds from 0 to {MAX_CONFIG_SECONDS} (a year)"
+                )));
+            }
+        }
+        if !(1..=65_536).contains(&self.api.max_connections) {
+            return Err(invalid("api.max_connections must be from 1 to 65536".into()));
+        }
+        if self.api.header_timeout_seconds < 0.1 {
+            return Err(invalid("api.header_timeout_seconds must be at least 0.1".into()));
+        }
+        if self.planning.time_limit_seconds < 1.0 {
+            return Err(invalid("planning.time_limit_seconds must be at least 1".into()));
+        }
+        if !(64..=1 << 24).contains(&self.planning.memory_limit_mb) {
+            return Err(invalid(
+                "planning.memory_limit_mb must be from 64 to 16777216 (16 TiB)".into(),
+            ));
+        }
+        if let Some(token) = &self.api.token {
+            if token.trim().is_empty() || token.chars().any(char::is_control) {
+                return Err(invalid(
+                    "api.token must be a non-blank string without control characters".into(),
+                ));
             }
         }
         if self.inbox.poll_seconds < 0.05 {

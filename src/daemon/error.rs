@@ -46,7 +46,7 @@ pub enum DaemonError {
     )]
     TokenRequired { listen: SocketAddr },
 
-    #[error("cannot {action} {path}")]
+    #[error("cannot {action} {path}: {source}")]
     #[diagnostic(
         code(knitd::daemon::io),
         help(

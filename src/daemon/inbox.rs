@@ -10,7 +10,8 @@
 //! claim folder inside the inbox (`.knitd-claims/<host>-<tag>/`), followed by a copy; an
 //! interrupted copy is finished at the next start.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
+use std::ffi::OsString;
 use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
@@ -39,6 +40,8 @@ pub struct Inbox {
     dir: PathBuf,
     settle: Duration,
     seen: HashMap<String, (Fingerprint, Instant)>,
+    /// Entries whose name is not UTF-8, each warned about once (not once per scan).
+    unreadable_names: HashSet<OsString>,
 }
 
 impl Inbox {
@@ -47,6 +50,7 @@ impl Inbox {
             dir: dir.to_path_buf(),
             settle,
             seen: HashMap::new(),
+            unreadable_names: HashSet::new(),
         }
     }
 
@@ -61,10 +65,18 @@ impl Inbox {
             fs::read_dir(&self.dir).map_err(|e| DaemonError::io("read the inbox", &self.dir, e))?;
         let mut ready = Vec::new();
         let mut present = Vec::new();
+        let mut unreadable = HashSet::new();
         for entry in entries {
             let Ok(entry) = entry else { continue };
             let Ok(name) = entry.file_name().into_string() else {
-                tracing::warn!(path = %entry.path().display(), "inbox entry with a non-UTF-8 name ignored");
+                let raw = entry.file_name();
+                if !self.unreadable_names.contains(&raw) {
+                    tracing::warn!(
+                        name = %crate::text::quote(&raw.to_string_lossy()),
+                        "inbox entry with a non-UTF-8 name ignored; rename it to plan it"
+                    );
+                }
+                unreadable.insert(raw);
                 continue;
             };
             if name.starts_with('.') || !entry.file_type().is_ok_and(|t| t.is_dir()) {
@@ -95,6 +107,8 @@ impl Inbox {
             }
         }
         self.seen.retain(|name, _| present.contains(name));
+        // Remembered only while present, so a name that comes back is reported again.
+        self.unreadable_names = unreadable;
         ready.sort_by(|a, b| a.name.cmp(&b.name));
         Ok(ready)
     }

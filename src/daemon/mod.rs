@@ -12,6 +12,7 @@ pub mod client;
 pub mod config;
 pub mod error;
 pub mod fsutil;
+pub mod http;
 pub mod inbox;
 pub mod knitting;
 pub mod planning;
@@ -19,6 +20,7 @@ pub mod service;
 pub mod spool;
 pub mod store;
 pub mod systemd;
+pub mod worker;
 
 pub use config::Config;
 pub use error::DaemonError;

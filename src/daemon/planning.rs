@@ -6,14 +6,16 @@
 
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::progress::Progress;
 
 use super::error::DaemonError;
+use crate::text::bounded;
 use super::spool;
-use super::store::{Job, Store};
+use super::store::{Job, JobState, Store};
 
 /// What a successful plan produced (paths inside the output folder it was given).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -24,15 +26,31 @@ pub struct PlanOutcome {
 }
 
 /// Why a design could not be planned, in words for the designer.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct PlanFailure {
     /// What is wrong (with the chain of causes).
     pub message: String,
     /// How to fix it.
     pub help: Option<String>,
+    /// The operator cancelled the job while it was being planned (not the design's fault).
+    pub cancelled: bool,
 }
 
+/// The longest message or help text kept from a failure (they end up in `error.txt`, the job
+/// store and API responses; the pipeline's own messages are far shorter, and anything quoting
+/// a user's file is cut where it quotes).
+pub const MAX_FAILURE_TEXT: usize = 4096;
+
 impl PlanFailure {
+    /// A failure with a message and a help hint, both bounded.
+    pub fn new(message: impl Into<String>, help: Option<String>) -> PlanFailure {
+        PlanFailure {
+            message: bounded(&message.into(), MAX_FAILURE_TEXT).into_owned(),
+            help: help.map(|h| bounded(&h, MAX_FAILURE_TEXT).into_owned()),
+            cancelled: false,
+        }
+    }
+
     /// From any diagnostic error (the pipeline's `PlanError`): the message with its causes, and
     /// the `help` hint.
     pub fn from_diagnostic(err: &(dyn miette::Diagnostic + 'static)) -> PlanFailure {
@@ -42,10 +60,33 @@ impl PlanFailure {
             message.push_str(&format!("\n  caused by: {cause}"));
             source = cause.source();
         }
+        PlanFailure::new(message, err.help().map(|h| h.to_string()))
+    }
+
+    /// The operator cancelled planning.
+    pub fn cancelled() -> PlanFailure {
         PlanFailure {
-            message,
-            help: err.help().map(|h| h.to_string()),
+            message: "cancelled by the operator while it was being planned".into(),
+            help: Some("copy the design into the inbox again to plan it".into()),
+            cancelled: true,
         }
+    }
+
+    /// Refused before planning: the design would need more memory than planning may use.
+    pub fn over_budget(estimate_bytes: u64, budget_bytes: u64) -> PlanFailure {
+        let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+        PlanFailure::new(
+            format!(
+                "the design would need about {:.1} GiB of memory to plan, more than the planning budget of {:.1} GiB",
+                gib(estimate_bytes),
+                gib(budget_bytes)
+            ),
+            Some(
+                "use larger stitches or a smaller garment (memory grows with the stitch count), \
+                 or raise [planning] memory_limit_mb in the service config"
+                    .into(),
+            ),
+        )
     }
 }
 
@@ -60,21 +101,48 @@ pub trait Planner: Send + Sync + 'static {
     ) -> Result<PlanOutcome, PlanFailure>;
 }
 
+/// Jobs whose planning the operator asked to stop (the planner looks between steps; the
+/// child-process planner kills its child).
+#[derive(Debug, Default)]
+pub struct PlanningCancels(Mutex<BTreeSet<String>>);
+
+impl PlanningCancels {
+    fn ids(&self) -> std::sync::MutexGuard<'_, BTreeSet<String>> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Asks for job `id`'s planning to stop.
+    pub fn request(&self, id: &str) {
+        self.ids().insert(id.to_string());
+    }
+
+    pub fn is_requested(&self, id: &str) -> bool {
+        self.ids().contains(id)
+    }
+
+    /// Forgets the request (the job has ended).
+    pub fn clear(&self, id: &str) {
+        self.ids().remove(id);
+    }
+}
+
 /// Writes pipeline progress into the job store (throttled: `advance` is called very often).
 pub struct StoreProgress {
     store: Arc<Store>,
     job_id: String,
     last_write: Mutex<Option<Instant>>,
+    cancels: Arc<PlanningCancels>,
 }
 
 impl StoreProgress {
     const EVERY: Duration = Duration::from_millis(250);
 
-    pub fn new(store: Arc<Store>, job_id: &str) -> StoreProgress {
+    pub fn new(store: Arc<Store>, job_id: &str, cancels: Arc<PlanningCancels>) -> StoreProgress {
         StoreProgress {
             store,
             job_id: job_id.to_string(),
             last_write: Mutex::new(None),
+            cancels,
         }
     }
 
@@ -106,6 +174,10 @@ impl Progress for StoreProgress {
         tracing::info!(job = %self.job_id, stage = name, seconds, "stage finished");
         self.log_err(self.store.finish_stage(&self.job_id, name, seconds));
     }
+
+    fn cancelled(&self) -> bool {
+        self.cancels.is_requested(&self.job_id)
+    }
 }
 
 /// Folders planning needs.
@@ -117,21 +189,35 @@ pub struct PlanningDirs {
     pub share: Option<PathBuf>,
 }
 
-/// Plans one job (already in state `planning`) to the end: planned, or failed.
+/// The folder a job's plan is written into before it is published by a rename: beside the
+/// output folder (same file system), named after the whole job id, so no two jobs share one
+/// (`coll7.lvl0-…` and `coll7.lvl2-…` once shared `coll7.partial`).
+pub fn scratch_dir(out_dir: &Path) -> PathBuf {
+    let mut name = out_dir.file_name().unwrap_or_default().to_os_string();
+    name.push(".partial");
+    out_dir.with_file_name(name)
+}
+
+/// Plans one job (already in state `planning`) to the end: planned, failed or cancelled.
+///
+/// An `Err` is the service's own trouble (a folder it cannot create or rename into, a full
+/// disk): nothing about the design is decided, and the caller puts the job back in the queue
+/// to be tried again later.
 pub fn run_planning(
     job: &Job,
     planner: &dyn Planner,
     store: &Arc<Store>,
     dirs: &PlanningDirs,
+    cancels: &Arc<PlanningCancels>,
 ) -> Result<(), DaemonError> {
-    let scratch = job.out_dir.with_extension("partial");
+    let scratch = scratch_dir(&job.out_dir);
     if scratch.exists() {
         fs::remove_dir_all(&scratch)
             .map_err(|e| DaemonError::io("clear the old scratch folder", &scratch, e))?;
     }
     fs::create_dir_all(&scratch)
         .map_err(|e| DaemonError::io("create the scratch folder", &scratch, e))?;
-    let progress = StoreProgress::new(Arc::clone(store), &job.id);
+    let progress = StoreProgress::new(Arc::clone(store), &job.id, Arc::clone(cancels));
     let started = Instant::now();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         planner.plan(&job.design_dir, &scratch, &progress)
@@ -142,22 +228,92 @@ pub fn run_planning(
             .map(|s| s.to_string())
             .or_else(|| panic.downcast_ref::<String>().cloned())
             .unwrap_or_else(|| "unknown panic".into());
-        Err(PlanFailure {
-            message: format!("the planner crashed: {what}"),
-            help: Some("this is a bug in knitd, not in the design; please report it with the design attached".into()),
-        })
+        Err(PlanFailure::new(
+            format!("the planner crashed: {what}"),
+            Some("this is a bug in knitd, not in the design; please report it with the design attached".into()),
+        ))
     });
-    match result {
+    let cancelled = cancels.is_requested(&job.id);
+    let outcome = match result {
+        Ok(_) if cancelled => Err(PlanFailure::cancelled()),
+        other => other,
+    };
+    let recorded = match outcome {
         Ok(outcome) => {
-            publish(job, &scratch, outcome, store, dirs)?;
-            tracing::info!(job = %job.id, seconds = started.elapsed().as_secs_f64(), "planned");
-            Ok(())
+            let published = publish(job, &scratch, outcome, store, dirs);
+            if published.is_ok() {
+                tracing::info!(job = %job.id, seconds = started.elapsed().as_secs_f64(), "planned");
+            }
+            published
         }
         Err(failure) => {
             let _ = fs::remove_dir_all(&scratch);
-            fail_job(job, &failure, store, &dirs.failed)
+            let state = if failure.cancelled {
+                JobState::Cancelled
+            } else {
+                JobState::Failed
+            };
+            retire_design(job, &failure, store, &dirs.failed, state)
         }
+    };
+    if recorded.is_err() {
+        let _ = fs::remove_dir_all(&scratch);
     }
+    cancels.clear(&job.id);
+    recorded
+}
+
+/// Cancels a job that has no plan yet: a queued job ends at once (its design goes to the
+/// failed folder with the reason), a job being planned is stopped (its planner is told; the
+/// child-process planner kills its child) and ends the same way. Returns `false` when the job
+/// is past planning, so the caller hands the command to its knitting session instead.
+pub fn cancel_unplanned(
+    job_id: &str,
+    store: &Store,
+    cancels: &PlanningCancels,
+    failed_root: &Path,
+) -> Result<bool, DaemonError> {
+    let job = store.job(job_id)?;
+    match job.state {
+        JobState::Queued => {
+            // Taking it out of the queue first: no worker can start it meanwhile.
+            if !store.transition(job_id, &[JobState::Queued], JobState::Planning)? {
+                return cancel_unplanned(job_id, store, cancels, failed_root);
+            }
+            let job = store.job(job_id)?;
+            retire_design(
+                &job,
+                &PlanFailure::cancelled(),
+                store,
+                failed_root,
+                JobState::Cancelled,
+            )?;
+            Ok(true)
+        }
+        JobState::Planning => {
+            cancels.request(job_id);
+            Ok(true)
+        }
+        _ => Ok(false),
+    }
+}
+
+/// Start-up: jobs the store gave up on (planning cut short `max_attempts` times) get their
+/// design moved to the failed folder with the reason, like every other failed job.
+pub fn retire_given_up(
+    ids: &[String],
+    store: &Store,
+    failed_root: &Path,
+) -> Result<(), DaemonError> {
+    for id in ids {
+        let job = store.job(id)?;
+        let failure = PlanFailure::new(
+            job.error.clone().unwrap_or_else(|| "planning was cut short too many times".into()),
+            job.error_help.clone(),
+        );
+        retire_design(&job, &failure, store, failed_root, JobState::Failed)?;
+    }
+    Ok(())
 }
 
 /// Renames the scratch folder into place, spools the DAT, records the job as planned.
@@ -194,7 +350,20 @@ pub fn fail_job(
     store: &Store,
     failed_root: &Path,
 ) -> Result<(), DaemonError> {
-    tracing::warn!(job = %job.id, error = %failure.message, "design failed");
+    retire_design(job, failure, store, failed_root, JobState::Failed)
+}
+
+/// Ends a job that will not be planned (`state` failed or cancelled): the design goes,
+/// untouched, to `failed/<name>/` with an `error.txt` giving the reason, and the store records
+/// the reason and the folder. Nothing of the design is lost.
+pub fn retire_design(
+    job: &Job,
+    failure: &PlanFailure,
+    store: &Store,
+    failed_root: &Path,
+    state: JobState,
+) -> Result<(), DaemonError> {
+    tracing::warn!(job = %job.id, error = %failure.message, %state, "design not planned");
     fs::create_dir_all(failed_root)
         .map_err(|e| DaemonError::io("create the failed folder", failed_root, e))?;
     let mut target = failed_root.join(super::fsutil::safe_name(&job.name));
@@ -211,6 +380,7 @@ pub fn fail_job(
     let failure = &PlanFailure {
         message: relocate(&failure.message),
         help: failure.help.as_deref().map(relocate),
+        cancelled: failure.cancelled,
     };
     let moved = if job.design_dir.exists() {
         super::fsutil::move_dir(&job.design_dir, &target)
@@ -229,8 +399,10 @@ pub fn fail_job(
         crate::atomic::write_atomic(&path, error_text(job, failure).as_bytes())
             .map_err(|e| DaemonError::io("write", &path, e))?;
     }
-    store.set_failed(
+    let _ = fs::remove_dir_all(scratch_dir(&job.out_dir));
+    store.set_ended_unplanned(
         &job.id,
+        state,
         &failure.message,
         failure.help.as_deref(),
         moved.as_deref(),
@@ -239,8 +411,13 @@ pub fn fail_job(
 
 /// The `error.txt` a designer reads.
 pub fn error_text(job: &Job, failure: &PlanFailure) -> String {
+    let headline = if failure.cancelled {
+        "knitd did not finish planning the design"
+    } else {
+        "knitd could not plan the design"
+    };
     let mut text = format!(
-        "knitd could not plan the design \"{}\" (job {}).\n\nWhat is wrong:\n  {}\n",
+        "{headline} \"{}\" (job {}).\n\nWhat is wrong:\n  {}\n",
         job.name,
         job.id,
         failure.message.replace('\n', "\n  ")
@@ -286,10 +463,7 @@ mod tests {
                     })
                 }
                 Err("panic") => panic!("index out of bounds"),
-                Err(msg) => Err(PlanFailure {
-                    message: msg.into(),
-                    help: Some("fix line 3".into()),
-                }),
+                Err(msg) => Err(PlanFailure::new(msg, Some("fix line 3".into()))),
             }
         }
     }
@@ -316,11 +490,11 @@ mod tests {
     #[test]
     fn success_publishes_outputs_and_spools_the_dat() {
         let (_tmp, store, job, dirs) = setup(true);
-        run_planning(&job, &FakePlanner(Ok(())), &store, &dirs).unwrap();
+        run_planning(&job, &FakePlanner(Ok(())), &store, &dirs, &Default::default()).unwrap();
         let job = store.job(&job.id).unwrap();
         assert_eq!(job.state, super::super::store::JobState::Planned);
         assert!(job.out_dir.join("knitting_map.json").is_file());
-        assert!(!job.out_dir.with_extension("partial").exists());
+        assert!(!scratch_dir(&job.out_dir).exists());
         assert_eq!(job.dat, Some(job.out_dir.join("program.dat")));
         assert_eq!(job.stages.len(), 1);
         let pending = store.pending_deliveries(None).unwrap();
@@ -336,6 +510,7 @@ mod tests {
             &FakePlanner(Err("design.toml line 3: bad TOML")),
             &store,
             &dirs,
+            &Default::default(),
         )
         .unwrap();
         let failed = tmp.path().join("failed/vest");
@@ -358,10 +533,7 @@ mod tests {
     fn paths_in_the_message_point_into_the_failed_folder() {
         let (tmp, store, job, dirs) = setup(false);
         let message = format!("{}/design.toml:5:19: extra `=`", job.design_dir.display());
-        let failure = PlanFailure {
-            message,
-            help: None,
-        };
+        let failure = PlanFailure::new(message, None);
         fail_job(&job, &failure, &store, &dirs.failed).unwrap();
         let text = fs::read_to_string(tmp.path().join("failed/vest/error.txt")).unwrap();
         let expected = format!(
@@ -374,7 +546,7 @@ mod tests {
     #[test]
     fn a_planner_panic_fails_the_job_instead_of_the_daemon() {
         let (tmp, store, job, dirs) = setup(false);
-        run_planning(&job, &FakePlanner(Err("panic")), &store, &dirs).unwrap();
+        run_planning(&job, &FakePlanner(Err("panic")), &store, &dirs, &Default::default()).unwrap();
         let text = fs::read_to_string(tmp.path().join("failed/vest/error.txt")).unwrap();
         assert!(text.contains("crashed: index out of bounds"), "{text}");
     }

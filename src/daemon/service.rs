@@ -4,7 +4,7 @@
 
 use std::net::SocketAddr;
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use tokio::sync::{broadcast, oneshot, Notify, Semaphore};
@@ -14,9 +14,10 @@ use super::api::{self, ApiState};
 use super::client::ApiClient;
 use super::config::{Config, WatchMode};
 use super::error::DaemonError;
+use super::http::{self, HttpLimits};
 use super::inbox::{Claimer, Inbox};
 use super::knitting::{DaemonEvent, Knitter, MachineHub};
-use super::planning::{self, Planner, PlanningDirs};
+use super::planning::{self, Planner, PlanningCancels, PlanningDirs};
 use super::spool::{self, Backoff};
 use super::store::{JobState, Store};
 use super::systemd::{self, Heartbeat};
@@ -42,9 +43,15 @@ pub struct RunningService {
     api: JoinHandle<()>,
     api_stop: Option<oneshot::Sender<()>>,
     watchdog: Option<JoinHandle<()>>,
+    heartbeat: Arc<Heartbeat>,
 }
 
 impl RunningService {
+    /// Passes the main loop has made (an idle service makes one per poll interval).
+    pub fn main_loop_passes(&self) -> u64 {
+        self.heartbeat.count()
+    }
+
     /// A client for this service's API.
     pub fn client(&self) -> ApiClient {
         ApiClient::new(self.addr, self.config.api.token.clone())
@@ -105,6 +112,7 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
             "recovered jobs cut short by the last stop"
         );
     }
+    planning::retire_given_up(&recovery.gave_up, &store, &config.paths.failed)?;
     let claimer = Claimer::new(
         &config.paths.inbox,
         &config.jobs_dir(),
@@ -133,23 +141,21 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
     let addr_file = config.api_addr_file();
     crate::atomic::write_atomic(&addr_file, format!("{addr}\n").as_bytes())
         .map_err(|e| DaemonError::io("write", &addr_file, e))?;
+    let cancels = Arc::new(PlanningCancels::default());
     let router = api::router(ApiState {
         store: Arc::clone(&store),
         hub: Arc::clone(&hub),
         events: events.clone(),
         token: config.api.token.clone(),
+        cancels: Arc::clone(&cancels),
+        failed_dir: config.paths.failed.clone(),
     });
     let (api_stop, api_stopped) = oneshot::channel::<()>();
-    let api = tokio::spawn(async move {
-        let served = axum::serve(listener, router)
-            .with_graceful_shutdown(async {
-                let _ = api_stopped.await;
-            })
-            .await;
-        if let Err(e) = served {
-            tracing::error!(error = %e, "control API stopped");
-        }
-    });
+    let limits = HttpLimits {
+        max_connections: config.api.max_connections,
+        header_timeout: Duration::from_secs_f64(config.api.header_timeout_seconds),
+    };
+    let api = tokio::spawn(http::serve(listener, router, limits, api_stopped));
 
     let mut main = MainLoop {
         inbox: Inbox::new(
@@ -162,6 +168,8 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
         events: events.clone(),
         planner: backends.planner,
         workers: Arc::new(Semaphore::new(config.planning.workers)),
+        cancels,
+        planning_backoff: Arc::new(Mutex::new(PlanningBackoff::default())),
         dirs: PlanningDirs {
             failed: config.paths.failed.clone(),
             spool: config.spool_dir(),
@@ -182,6 +190,7 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
     systemd::ready(&status);
     main.last_status = status;
     let watchdog = systemd::spawn_watchdog(Arc::clone(&main.heartbeat));
+    let heartbeat = Arc::clone(&main.heartbeat);
     let (stop, stopped) = oneshot::channel();
     let poll = Duration::from_secs_f64(config.inbox.poll_seconds);
     let watch = config.inbox.watch;
@@ -197,8 +206,54 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
         api,
         api_stop: Some(api_stop),
         watchdog,
+        heartbeat,
     })
 }
+
+/// Whether an inbox event can mean a design arrived or changed. Reads are not: the loop's
+/// own scan opens every folder of the inbox, and waking on those events made an empty inbox
+/// spin a core (one scan, its events, the next scan, …).
+fn wakes_the_loop(kind: &notify::EventKind) -> bool {
+    use notify::event::{AccessKind, AccessMode, EventKind, MetadataKind, ModifyKind};
+    match kind {
+        EventKind::Access(AccessKind::Close(AccessMode::Write)) => true,
+        EventKind::Access(_)
+        | EventKind::Other
+        | EventKind::Modify(ModifyKind::Metadata(MetadataKind::AccessTime)) => false,
+        EventKind::Any | EventKind::Create(_) | EventKind::Modify(_) | EventKind::Remove(_) => {
+            true
+        }
+    }
+}
+
+/// The pause before planning is tried again after the service's own IO failed.
+#[derive(Debug, Default)]
+struct PlanningBackoff {
+    failures: u32,
+    until: Option<Instant>,
+}
+
+impl PlanningBackoff {
+    fn waiting(&self) -> bool {
+        self.until.is_some_and(|t| Instant::now() < t)
+    }
+
+    /// One more failure: the next delay (the share's retry delays, doubling).
+    fn failed(&mut self, delays: Backoff) -> Duration {
+        self.failures = self.failures.saturating_add(1);
+        let delay = delays.delay(self.failures);
+        self.until = Some(Instant::now() + delay);
+        delay
+    }
+
+    fn succeeded(&mut self) {
+        *self = PlanningBackoff::default();
+    }
+}
+
+/// How long the loop waits after a wake-up before it scans, so a burst of events (a design
+/// being copied in, planning workers finishing) costs one pass.
+const EVENT_GATHER: Duration = Duration::from_millis(200);
 
 struct MainLoop {
     inbox: Inbox,
@@ -208,6 +263,10 @@ struct MainLoop {
     events: broadcast::Sender<DaemonEvent>,
     planner: Arc<dyn Planner>,
     workers: Arc<Semaphore>,
+    cancels: Arc<PlanningCancels>,
+    /// Set when planning hit a problem of the service's own (an output folder it cannot write):
+    /// no job is started before it passes.
+    planning_backoff: Arc<Mutex<PlanningBackoff>>,
     dirs: PlanningDirs,
     backoff: Backoff,
     delivering: Option<JoinHandle<()>>,
@@ -227,7 +286,13 @@ impl MainLoop {
         loop {
             tokio::select! {
                 _ = &mut stop => break,
-                _ = self.wake.notified() => {}
+                _ = self.wake.notified() => {
+                    // A copy into the inbox is a burst of events: gather it into one scan.
+                    tokio::select! {
+                        _ = &mut stop => break,
+                        _ = tokio::time::sleep(EVENT_GATHER) => {}
+                    }
+                }
                 _ = tokio::time::sleep(poll) => {}
             }
             self.iteration();
@@ -247,7 +312,7 @@ impl MainLoop {
         use notify::Watcher;
         let wake = Arc::clone(&self.wake);
         let watcher = notify::recommended_watcher(move |res: notify::Result<notify::Event>| {
-            if res.is_ok() {
+            if res.is_ok_and(|event| wakes_the_loop(&event.kind)) {
                 wake.notify_one();
             }
         });
@@ -298,6 +363,9 @@ impl MainLoop {
     }
 
     fn dispatch_planning(&mut self) -> Result<(), DaemonError> {
+        if self.planning_backoff().waiting() {
+            return Ok(());
+        }
         while let Ok(permit) = Arc::clone(&self.workers).try_acquire_owned() {
             let Some(job) = self.store.take_queued()? else {
                 break;
@@ -306,19 +374,42 @@ impl MainLoop {
                 job_id: job.id.clone(),
                 state: JobState::Planning,
             });
-            let (planner, store, dirs) = (
+            let (planner, store, dirs, cancels) = (
                 Arc::clone(&self.planner),
                 Arc::clone(&self.store),
                 self.dirs.clone(),
+                Arc::clone(&self.cancels),
             );
             let (events, wake) = (self.events.clone(), Arc::clone(&self.wake));
+            let backoff = Arc::clone(&self.planning_backoff);
+            let delays = self.backoff;
             tokio::task::spawn_blocking(move || {
                 let _permit = permit;
                 let span = tracing::info_span!("plan", job = %job.id);
                 let _guard = span.enter();
-                if let Err(e) = planning::run_planning(&job, planner.as_ref(), &store, &dirs) {
-                    tracing::error!(error = %e, "planning could not be recorded");
+                let result = planning::run_planning(&job, planner.as_ref(), &store, &dirs, &cancels);
+                let mut backoff = backoff.lock().unwrap_or_else(|p| p.into_inner());
+                match result {
+                    Ok(()) => backoff.succeeded(),
+                    Err(e) => {
+                        // Nothing about the design is decided: plan it again once the
+                        // service's own trouble (a folder, the disk) may have passed.
+                        let delay = backoff.failed(delays);
+                        tracing::error!(
+                            error = %e,
+                            retry_in_seconds = delay.as_secs_f64(),
+                            "planning could not run; the job waits in the queue"
+                        );
+                        let reason = format!(
+                            "waiting to be planned: {e} (retrying in {:.0} s)",
+                            delay.as_secs_f64()
+                        );
+                        if let Err(e) = store.requeue(&job.id, &reason) {
+                            tracing::error!(error = %e, "cannot put the job back in the queue");
+                        }
+                    }
                 }
+                drop(backoff);
                 if let Ok(done) = store.job(&job.id) {
                     let _ = events.send(DaemonEvent::Job {
                         job_id: done.id,
@@ -329,6 +420,12 @@ impl MainLoop {
             });
         }
         Ok(())
+    }
+
+    fn planning_backoff(&self) -> std::sync::MutexGuard<'_, PlanningBackoff> {
+        self.planning_backoff
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
     }
 
     fn dispatch_delivery(&mut self) {

@@ -12,6 +12,7 @@ use rusqlite::{params, Connection, OptionalExtension, Row};
 use serde::{Deserialize, Serialize};
 
 use super::error::DaemonError;
+use crate::text::bounded;
 
 /// Where a job is in its life.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -204,6 +205,9 @@ CREATE TABLE IF NOT EXISTS deliveries (
 );
 ";
 
+/// The longest error or help text the store keeps (the API returns it in every job listing).
+pub const MAX_STORED_TEXT: usize = 4096;
+
 /// SQLite's clock, ISO 8601 UTC with milliseconds.
 const NOW: &str = "strftime('%Y-%m-%dT%H:%M:%fZ','now')";
 
@@ -384,6 +388,22 @@ impl Store {
             .map_err(|e| self.err(e))
     }
 
+    /// At most `limit` jobs, oldest first, after skipping `offset`.
+    pub fn jobs_page(&self, offset: u64, limit: u64) -> Result<Vec<Job>, DaemonError> {
+        let conn = self.conn();
+        let mut stmt = conn
+            .prepare(&format!(
+                "SELECT {JOB_COLUMNS} FROM jobs ORDER BY seq LIMIT ?1 OFFSET ?2"
+            ))
+            .map_err(|e| self.err(e))?;
+        let clamp = |v: u64| i64::try_from(v).unwrap_or(i64::MAX);
+        let rows = stmt
+            .query_map(params![clamp(limit), clamp(offset)], job_from_row)
+            .map_err(|e| self.err(e))?;
+        rows.collect::<rusqlite::Result<Vec<_>>>()
+            .map_err(|e| self.err(e))
+    }
+
     /// Number of jobs in each state (states without jobs are left out).
     pub fn counts(&self) -> Result<Vec<(JobState, u64)>, DaemonError> {
         let conn = self.conn();
@@ -511,17 +531,46 @@ impl Store {
         help: Option<&str>,
         failed_dir: Option<&Path>,
     ) -> Result<(), DaemonError> {
+        self.set_ended_unplanned(id, JobState::Failed, error, help, failed_dir)
+    }
+
+    /// The job ends without a plan (`state` failed or cancelled) for the reason `error`; the
+    /// design went to `failed_dir`. Reasons are stored bounded.
+    pub fn set_ended_unplanned(
+        &self,
+        id: &str,
+        state: JobState,
+        error: &str,
+        help: Option<&str>,
+        failed_dir: Option<&Path>,
+    ) -> Result<(), DaemonError> {
         self.update(
             &format!(
-                "UPDATE jobs SET state='failed', stage=NULL, error=?2, error_help=?3, \
+                "UPDATE jobs SET state=?5, stage=NULL, error=?2, error_help=?3, \
                  failed_dir=?4, updated_at={NOW}, finished_at={NOW} WHERE id=?1"
             ),
             params![
                 id,
-                error,
-                help,
-                failed_dir.map(|d| d.to_string_lossy().into_owned())
+                bounded(error, MAX_STORED_TEXT),
+                help.map(|h| bounded(h, MAX_STORED_TEXT)),
+                failed_dir.map(|d| d.to_string_lossy().into_owned()),
+                state.as_str(),
             ],
+        )
+        .map(drop)
+    }
+
+    /// Planning could not run for a reason of the service's own (a folder it cannot write):
+    /// the job goes back to the queue, the attempt does not count, and `reason` says why it
+    /// waits.
+    pub fn requeue(&self, id: &str, reason: &str) -> Result<(), DaemonError> {
+        self.update(
+            &format!(
+                "UPDATE jobs SET state='queued', stage=NULL, stage_done=0, stage_total=0, \
+                 stages='[]', plan_attempts=MAX(plan_attempts-1, 0), error=?2, error_help=NULL, \
+                 updated_at={NOW} WHERE id=?1 AND state='planning'"
+            ),
+            params![id, bounded(reason, MAX_STORED_TEXT)],
         )
         .map(drop)
     }

@@ -50,6 +50,13 @@ pub enum DesignError {
         file: String,
     },
 
+    #[error("{path} is {kind}; a design file must be a regular file")]
+    #[diagnostic(
+        code(knitd::design::not_a_file),
+        help("copy the file itself into the design folder (knitd does not read pipes, devices or sockets)")
+    )]
+    NotAFile { path: PathBuf, kind: &'static str },
+
     #[error("{path}: {size} bytes is too large to be a garment (limit {limit} bytes)")]
     #[diagnostic(
         code(knitd::design::too_large),

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use super::error::DesignError;
-use super::paths::resolve_in_bundle;
+use super::paths::{read_design_file, resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
 use crate::mesh::shapes::Shape;
 use crate::mesh::{obj, topology, TriMesh};
 
@@ -32,11 +32,7 @@ pub(super) fn build(
                 ));
             };
             let path = resolve_in_bundle(design_toml, dir, "garment.mesh", file)?;
-            let text =
-                std::fs::read_to_string(&path).map_err(|source| DesignError::Unreadable {
-                    path: path.clone(),
-                    source,
-                })?;
+            let text = read_design_file(&path, MAX_DESIGN_FILE_BYTES)?;
             let mesh = obj::parse_obj(&text, &path.display().to_string()).map_err(|source| {
                 let help = help_of(&source);
                 DesignError::MeshFile { source, help }

@@ -14,7 +14,10 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub use error::DesignError;
-pub use paths::{resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
+pub use paths::{read_design_file, resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
+
+/// Largest `design.toml` (a real one is a few kilobytes).
+pub const MAX_DESIGN_TOML_BYTES: u64 = 1024 * 1024;
 
 use crate::compensate::CompensateOptions;
 use crate::field::FieldSource;
@@ -149,23 +152,14 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
         };
         (dir, path.to_path_buf())
     };
-    let size = std::fs::metadata(&toml_path)
-        .map_err(|source| DesignError::Unreadable {
-            path: toml_path.clone(),
-            source,
-        })?
-        .len();
-    if size > 1024 * 1024 {
-        return Err(DesignError::TooLarge {
-            path: toml_path,
-            size,
-            limit: 1024 * 1024,
-        });
-    }
-    let text = std::fs::read_to_string(&toml_path).map_err(|source| DesignError::Unreadable {
-        path: toml_path.clone(),
-        source,
-    })?;
+    // design.toml obeys the bundle rule like every file it names: a symlink may not lead
+    // out of the folder.
+    let toml_name = toml_path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or(DESIGN_FILE);
+    resolve_in_bundle(&toml_path, &dir, "design", toml_name)?;
+    let text = read_design_file(&toml_path, MAX_DESIGN_TOML_BYTES)?;
     let file: DesignFile = parse_toml(&toml_path, &text)?;
     check_name(&toml_path, &file.name)?;
     let garment = garment::build(&toml_path, &dir, &file.garment)?;

@@ -7,6 +7,71 @@ use super::error::DesignError;
 /// Largest file a design may name (a garment mesh is far smaller; this guards against a wrong file).
 pub const MAX_DESIGN_FILE_BYTES: u64 = 256 * 1024 * 1024;
 
+/// Reads a design file as text: only a regular file (a FIFO, a device or a socket is refused by
+/// its type, without blocking on it), at most `limit` bytes.
+pub fn read_design_file(path: &Path, limit: u64) -> Result<String, DesignError> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let unreadable = |source| DesignError::Unreadable {
+        path: path.to_path_buf(),
+        source,
+    };
+    // O_NONBLOCK: opening a FIFO for reading would otherwise wait for a writer for ever. The
+    // type is then checked on the open file itself, so it cannot change in between.
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(nix::fcntl::OFlag::O_NONBLOCK.bits())
+        .open(path)
+        .map_err(unreadable)?;
+    let meta = file.metadata().map_err(unreadable)?;
+    if !meta.is_file() {
+        return Err(DesignError::NotAFile {
+            path: path.to_path_buf(),
+            kind: file_kind(&meta.file_type()),
+        });
+    }
+    if meta.len() > limit {
+        return Err(DesignError::TooLarge {
+            path: path.to_path_buf(),
+            size: meta.len(),
+            limit,
+        });
+    }
+    let mut bytes = Vec::with_capacity(meta.len() as usize);
+    // `take`: a file that grows while it is read still stops at the limit.
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(unreadable)?;
+    if bytes.len() as u64 > limit {
+        return Err(DesignError::TooLarge {
+            path: path.to_path_buf(),
+            size: bytes.len() as u64,
+            limit,
+        });
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        unreadable(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to()),
+        ))
+    })
+}
+
+fn file_kind(t: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    if t.is_dir() {
+        "a folder"
+    } else if t.is_fifo() {
+        "a FIFO (named pipe)"
+    } else if t.is_socket() {
+        "a socket"
+    } else if t.is_block_device() || t.is_char_device() {
+        "a device"
+    } else {
+        "not a regular file"
+    }
+}
+
 /// Resolves `file` (as written in `design.toml` under `key`) inside the design folder `dir`.
 ///
 /// Refuses absolute paths, `..` components and symlinks that resolve outside the folder, and
@@ -99,6 +164,24 @@ mod tests {
         let toml = dir.path().join("design.toml");
         let err = resolve_in_bundle(&toml, dir.path(), "garment.mesh", "link.obj").unwrap_err();
         assert!(matches!(err, DesignError::PathEscapes { .. }), "{err}");
+    }
+
+    #[test]
+    fn a_fifo_is_refused_by_its_type_without_blocking() {
+        let dir = bundle();
+        let fifo = dir.path().join("garment.obj");
+        std::fs::remove_file(&fifo).unwrap();
+        nix::unistd::mkfifo(&fifo, nix::sys::stat::Mode::S_IRWXU).unwrap();
+        let err = read_design_file(&fifo, 1024).unwrap_err();
+        assert!(matches!(err, DesignError::NotAFile { .. }), "{err}");
+        assert!(err.to_string().contains("FIFO"), "{err}");
+    }
+
+    #[test]
+    fn a_file_over_the_limit_is_refused() {
+        let dir = bundle();
+        let err = read_design_file(&dir.path().join("garment.obj"), 3).unwrap_err();
+        assert!(matches!(err, DesignError::TooLarge { .. }), "{err}");
     }
 
     #[test]

@@ -6,6 +6,7 @@
 //! `vn`, `vp`, `s`, `l`, `mtllib`, `usemtl` and comments are ignored. Anything else is an
 //! error naming the line.
 
+use crate::text::quote;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -49,7 +50,7 @@ pub fn parse_obj(text: &str, name: &str) -> Result<TriMesh, MeshError> {
                 for (k, word) in numbers.iter().take(3).enumerate() {
                     let value: f64 = word
                         .parse()
-                        .map_err(|_| syntax(line_no, format!("`{word}` is not a number")))?;
+                        .map_err(|_| syntax(line_no, format!("`{}` is not a number", quote(word))))?;
                     if !value.is_finite() {
                         return Err(MeshError::NonFiniteCoordinate {
                             path: name.to_string(),
@@ -79,7 +80,7 @@ pub fn parse_obj(text: &str, name: &str) -> Result<TriMesh, MeshError> {
                 for (k, corner) in corners.iter().enumerate() {
                     let index_text = corner.split('/').next().unwrap_or("");
                     let index: i64 = index_text.parse().map_err(|_| {
-                        syntax(line_no, format!("`{corner}` is not a vertex index"))
+                        syntax(line_no, format!("`{}` is not a vertex index", quote(corner)))
                     })?;
                     let n = positions.len() as i64;
                     let resolved = if index > 0 { index - 1 } else { n + index };
@@ -106,7 +107,12 @@ pub fn parse_obj(text: &str, name: &str) -> Result<TriMesh, MeshError> {
                 current = Some(intern(&mut group_names, &group));
             }
             "vt" | "vn" | "vp" | "s" | "l" | "mtllib" | "usemtl" => {}
-            other => return Err(syntax(line_no, format!("unknown OBJ keyword `{other}`"))),
+            other => {
+                return Err(syntax(
+                    line_no,
+                    format!("unknown OBJ keyword `{}`", quote(other)),
+                ))
+            }
         }
         if positions.len() > u32::MAX as usize - 1 {
             return Err(syntax(line_no, "too many vertices".into()));

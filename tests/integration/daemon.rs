@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 /// Generous bound for "eventually"; tests fail by timing out, never by measuring speed.
 const PATIENCE: Duration = Duration::from_secs(60);
 
-fn eventually<T>(what: &str, mut probe: impl FnMut() -> Option<T>) -> T {
+pub(crate) fn eventually<T>(what: &str, mut probe: impl FnMut() -> Option<T>) -> T {
     let deadline = Instant::now() + PATIENCE;
     loop {
         if let Some(v) = probe() {
@@ -24,7 +24,7 @@ fn eventually<T>(what: &str, mut probe: impl FnMut() -> Option<T>) -> T {
 }
 
 /// Writes a design folder atomically (hidden name, then rename) with a `.ready` marker.
-fn drop_design(inbox: &Path, name: &str, toml: &str) -> PathBuf {
+pub(crate) fn drop_design(inbox: &Path, name: &str, toml: &str) -> PathBuf {
     let staging = inbox.join(format!(".{name}.tmp"));
     fs::create_dir_all(&staging).unwrap();
     fs::write(staging.join("design.toml"), toml).unwrap();
@@ -39,7 +39,7 @@ fn drop_design(inbox: &Path, name: &str, toml: &str) -> PathBuf {
     dest
 }
 
-mod inproc {
+pub(crate) mod inproc {
     use super::*;
     use std::sync::atomic::{AtomicU32, Ordering};
     use std::sync::Arc;
@@ -57,7 +57,7 @@ mod inproc {
     use tokio::sync::{broadcast, mpsc};
 
     /// Plans by writing a few files derived from design.toml; `fail: <msg>` in the TOML fails.
-    struct FakePlanner;
+    pub(crate) struct FakePlanner;
 
     impl Planner for FakePlanner {
         fn plan(
@@ -66,15 +66,14 @@ mod inproc {
             out: &Path,
             progress: &dyn Progress,
         ) -> Result<PlanOutcome, PlanFailure> {
-            let toml = fs::read_to_string(design.join("design.toml")).map_err(|e| PlanFailure {
-                message: format!("design.toml: {e}"),
-                help: Some("put a design.toml in the design folder".into()),
+            let toml = fs::read_to_string(design.join("design.toml")).map_err(|e| {
+                PlanFailure::new(
+                    format!("design.toml: {e}"),
+                    Some("put a design.toml in the design folder".into()),
+                )
             })?;
             if let Some(msg) = toml.lines().find_map(|l| l.strip_prefix("fail: ")) {
-                return Err(PlanFailure {
-                    message: msg.to_string(),
-                    help: Some(format!("fix: {msg}")),
-                });
+                return Err(PlanFailure::new(msg, Some(format!("fix: {msg}"))));
             }
             for (stage, total) in [("load", 1u64), ("field", 100), ("courses", 10)] {
                 progress.stage(stage, total);
@@ -122,9 +121,9 @@ mod inproc {
 
     /// Knits `passes` passes; `stepped` waits for a `step` command before each pass. The cursor
     /// file holds the last pass done; resuming from it needs `confirm_resume` unless auto.
-    struct FakeKnitter {
-        passes: u32,
-        stepped: bool,
+    pub(crate) struct FakeKnitter {
+        pub(crate) passes: u32,
+        pub(crate) stepped: bool,
     }
 
     impl Knitter for FakeKnitter {
@@ -188,14 +187,14 @@ mod inproc {
         }
     }
 
-    fn backends(planner: Arc<dyn Planner>, knitter: FakeKnitter) -> Backends {
+    pub(crate) fn backends(planner: Arc<dyn Planner>, knitter: FakeKnitter) -> Backends {
         Backends {
             planner,
             knitter: Arc::new(knitter),
         }
     }
 
-    fn config(root: &Path, share: bool) -> Config {
+    pub(crate) fn config(root: &Path, share: bool) -> Config {
         let mut c = Config::default();
         c.paths.inbox = root.join("inbox");
         c.paths.state = root.join("state");
@@ -220,13 +219,13 @@ mod inproc {
     }
 
     /// One service on its own runtime.
-    struct Daemon {
+    pub(crate) struct Daemon {
         rt: tokio::runtime::Runtime,
         svc: Option<RunningService>,
     }
 
     impl Daemon {
-        fn start(config: Config, backends: Backends) -> Daemon {
+        pub(crate) fn start(config: Config, backends: Backends) -> Daemon {
             let rt = tokio::runtime::Builder::new_multi_thread()
                 .worker_threads(2)
                 .enable_all()
@@ -236,19 +235,19 @@ mod inproc {
             Daemon { rt, svc: Some(svc) }
         }
 
-        fn svc(&self) -> &RunningService {
+        pub(crate) fn svc(&self) -> &RunningService {
             self.svc.as_ref().unwrap()
         }
 
-        fn client(&self) -> ApiClient {
+        pub(crate) fn client(&self) -> ApiClient {
             self.svc().client()
         }
 
-        fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, DaemonError> {
+        pub(crate) fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, DaemonError> {
             self.rt.block_on(self.client().get(path))
         }
 
-        fn post<T: serde::de::DeserializeOwned>(
+        pub(crate) fn post<T: serde::de::DeserializeOwned>(
             &self,
             path: &str,
             body: &impl serde::Serialize,
@@ -257,30 +256,30 @@ mod inproc {
                 .block_on(self.client().request("POST", path, Some(body)))
         }
 
-        fn command(&self, id: &str, cmd: OperatorCommand) {
+        pub(crate) fn command(&self, id: &str, cmd: OperatorCommand) {
             let _: Job = self.post(&format!("/v1/jobs/{id}/command"), &cmd).unwrap();
         }
 
-        fn jobs(&self) -> Vec<Job> {
+        pub(crate) fn jobs(&self) -> Vec<Job> {
             self.get("/v1/jobs").unwrap()
         }
 
-        fn wait_for(&self, what: &str, pick: impl Fn(&Job) -> bool) -> Job {
+        pub(crate) fn wait_for(&self, what: &str, pick: impl Fn(&Job) -> bool) -> Job {
             eventually(what, || self.jobs().into_iter().find(|j| pick(j)))
         }
 
-        fn events(&self) -> broadcast::Receiver<DaemonEvent> {
+        pub(crate) fn events(&self) -> broadcast::Receiver<DaemonEvent> {
             self.svc().events.subscribe()
         }
 
         /// Orderly stop (SIGTERM path).
-        fn stop(mut self) {
+        pub(crate) fn stop(mut self) {
             let svc = self.svc.take().unwrap();
             self.rt.block_on(svc.stop());
         }
 
         /// Like `kill -9`: every task dropped where it stands, no stop sequence.
-        fn crash(mut self) {
+        pub(crate) fn crash(mut self) {
             drop(self.svc.take());
             self.rt.shutdown_background();
         }
@@ -710,7 +709,7 @@ mod inproc {
 }
 
 /// Helpers for tests that run the real binary.
-mod proc_util {
+pub(crate) mod proc_util {
     use super::*;
     use std::process::{Child, Stdio};
 
