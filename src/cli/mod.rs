@@ -49,7 +49,9 @@ pub fn parse_seconds(text: &str) -> Result<f64, String> {
     let max = crate::daemon::config::MAX_CONFIG_SECONDS;
     match text.trim().parse::<f64>() {
         Ok(v) if v.is_finite() && (0.0..=max).contains(&v) => Ok(v),
-        Ok(_) => Err(format!("must be a number of seconds from 0 to {max} (a year)")),
+        Ok(_) => Err(format!(
+            "must be a number of seconds from 0 to {max} (a year)"
+        )),
         Err(e) => Err(format!("not a number of seconds: {e}")),
     }
 }

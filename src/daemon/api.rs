@@ -154,10 +154,7 @@ pub fn router(state: ApiState) -> Router {
 
 async fn no_such_route(uri: axum::http::Uri) -> Response {
     let body = ErrorBody {
-        error: format!(
-            "no such endpoint: {}",
-            crate::text::quote(uri.path())
-        ),
+        error: format!("no such endpoint: {}", crate::text::quote(uri.path())),
         help: Some("docs/daemon.md lists the endpoints of the control API".into()),
     };
     (StatusCode::NOT_FOUND, Json(body)).into_response()
@@ -192,7 +189,9 @@ async fn errors_as_json(request: Request, next: Next) -> Response {
     };
     let help = match status {
         StatusCode::METHOD_NOT_ALLOWED => "docs/daemon.md gives the method of each endpoint",
-        StatusCode::UNSUPPORTED_MEDIA_TYPE => "send the body as JSON with Content-Type: application/json",
+        StatusCode::UNSUPPORTED_MEDIA_TYPE => {
+            "send the body as JSON with Content-Type: application/json"
+        }
         _ if status.is_client_error() => "docs/daemon.md describes each endpoint's path and body",
         _ => "see the service log (journalctl -u knitd) for the cause",
     };
@@ -303,7 +302,11 @@ async fn command(
     Json(cmd): Json<OperatorCommand>,
 ) -> Result<(StatusCode, Json<Job>), ApiError> {
     let unplanned = matches!(cmd, OperatorCommand::Cancel) && {
-        let (store, cancels, failed) = (Arc::clone(&s.store), Arc::clone(&s.cancels), s.failed_dir.clone());
+        let (store, cancels, failed) = (
+            Arc::clone(&s.store),
+            Arc::clone(&s.cancels),
+            s.failed_dir.clone(),
+        );
         let id = id.clone();
         // Moving a design folder is blocking file work: off the runtime.
         tokio::task::spawn_blocking(move || {

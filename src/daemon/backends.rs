@@ -21,9 +21,9 @@ use crate::progress::Progress;
 use super::config::{Config, PlanningConfig};
 use super::error::DaemonError;
 use super::knitting::{KnitRequest, KnitResult, Knitter};
-use super::worker::{ChildPlanner, PlanLimits};
 use super::planning::{PlanFailure, PlanOutcome, Planner};
 use super::service::Backends;
+use super::worker::{ChildPlanner, PlanLimits};
 
 /// The `port` value that selects the built-in mock machine.
 pub const MOCK_PORT: &str = "mock";
@@ -39,7 +39,8 @@ pub const MOCK_CARRIAGE_TIMEOUT: Duration = Duration::from_secs(10);
 /// The backends of this build: planning in `knitd plan-worker` children of this executable
 /// with the configured limits and site configuration, knitting on Brother machines.
 pub fn builtin(config: &Config) -> Result<Backends, DaemonError> {
-    let exe = std::env::current_exe().map_err(|e| DaemonError::io("find", "the knitd executable", e))?;
+    let exe =
+        std::env::current_exe().map_err(|e| DaemonError::io("find", "the knitd executable", e))?;
     Ok(Backends {
         planner: Arc::new(child_planner(exe, &config.planning)),
         knitter: Arc::new(BrotherKnitter),

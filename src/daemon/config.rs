@@ -282,8 +282,14 @@ impl Config {
                 self.share.retry_initial_seconds,
             ),
             ("share.retry_max_seconds", self.share.retry_max_seconds),
-            ("planning.time_limit_seconds", self.planning.time_limit_seconds),
-            ("api.header_timeout_seconds", self.api.header_timeout_seconds),
+            (
+                "planning.time_limit_seconds",
+                self.planning.time_limit_seconds,
+            ),
+            (
+                "api.header_timeout_seconds",
+                self.api.header_timeout_seconds,
+            ),
         ] {
             if !(value.is_finite() && (0.0..=MAX_CONFIG_SECONDS).contains(&value)) {
                 return Err(invalid(format!(
@@ -292,13 +298,19 @@ impl Config {
             }
         }
         if !(1..=65_536).contains(&self.api.max_connections) {
-            return Err(invalid("api.max_connections must be from 1 to 65536".into()));
+            return Err(invalid(
+                "api.max_connections must be from 1 to 65536".into(),
+            ));
         }
         if self.api.header_timeout_seconds < 0.1 {
-            return Err(invalid("api.header_timeout_seconds must be at least 0.1".into()));
+            return Err(invalid(
+                "api.header_timeout_seconds must be at least 0.1".into(),
+            ));
         }
         if self.planning.time_limit_seconds < 1.0 {
-            return Err(invalid("planning.time_limit_seconds must be at least 1".into()));
+            return Err(invalid(
+                "planning.time_limit_seconds must be at least 1".into(),
+            ));
         }
         if !(64..=1 << 24).contains(&self.planning.memory_limit_mb) {
             return Err(invalid(

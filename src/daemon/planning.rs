@@ -4,18 +4,18 @@
 //! Runs on a blocking worker thread (never on the async runtime): planning is CPU-bound and may
 //! take minutes.
 
+use std::collections::BTreeSet;
 use std::fs;
 use std::path::{Path, PathBuf};
-use std::collections::BTreeSet;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::progress::Progress;
 
 use super::error::DaemonError;
-use crate::text::bounded;
 use super::spool;
 use super::store::{Job, JobState, Store};
+use crate::text::bounded;
 
 /// What a successful plan produced (paths inside the output folder it was given).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -187,6 +187,9 @@ pub struct PlanningDirs {
     pub spool: PathBuf,
     /// `None`: no share configured, DAT files are not delivered.
     pub share: Option<PathBuf>,
+    /// The inbox's settle time: a design claimed without a `.ready` marker must stay
+    /// unchanged for twice this long after planning starts before its plan is published.
+    pub settle: Duration,
 }
 
 /// The folder a job's plan is written into before it is published by a rename: beside the
@@ -219,6 +222,7 @@ pub fn run_planning(
         .map_err(|e| DaemonError::io("create the scratch folder", &scratch, e))?;
     let progress = StoreProgress::new(Arc::clone(store), &job.id, Arc::clone(cancels));
     let started = Instant::now();
+    let design_before = super::fsutil::fingerprint(&job.design_dir).ok();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         planner.plan(&job.design_dir, &scratch, &progress)
     }))
@@ -239,6 +243,17 @@ pub fn run_planning(
         other => other,
     };
     let recorded = match outcome {
+        Ok(_) if !design_stayed_put(job, design_before, started, dirs.settle, cancels) => {
+            // A copy into the inbox that stalled past the settle time and then went on
+            // writing into the claimed folder: this plan is of a torn design.
+            let _ = fs::remove_dir_all(&scratch);
+            tracing::warn!(job = %job.id, "the design changed while it was planned; planning it again");
+            store.requeue(
+                &job.id,
+                "the design changed while it was being planned (a copy still in progress?); \
+                 planning it again — write a .ready file last to mark a design complete",
+            )
+        }
         Ok(outcome) => {
             let published = publish(job, &scratch, outcome, store, dirs);
             if published.is_ok() {
@@ -261,6 +276,36 @@ pub fn run_planning(
     }
     cancels.clear(&job.id);
     recorded
+}
+
+/// Whether the claimed design is unchanged since planning started. A design that came without
+/// a `.ready` marker must also stay unchanged until `2 × settle` after that: the inbox only knew
+/// it had been quiet for `settle`, and a copy that stalled longer may still be writing.
+fn design_stayed_put(
+    job: &Job,
+    before: Option<super::fsutil::Fingerprint>,
+    started: Instant,
+    settle: Duration,
+    cancels: &PlanningCancels,
+) -> bool {
+    let unchanged = || super::fsutil::fingerprint(&job.design_dir).ok() == before;
+    if before.is_none() || !unchanged() {
+        return false;
+    }
+    if job.design_dir.join(super::inbox::READY_MARKER).exists() {
+        return true;
+    }
+    let until = started + settle * 2;
+    while Instant::now() < until {
+        if cancels.is_requested(&job.id) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(100).min(until - Instant::now()));
+        if !unchanged() {
+            return false;
+        }
+    }
+    true
 }
 
 /// Cancels a job that has no plan yet: a queued job ends at once (its design goes to the
@@ -308,7 +353,9 @@ pub fn retire_given_up(
     for id in ids {
         let job = store.job(id)?;
         let failure = PlanFailure::new(
-            job.error.clone().unwrap_or_else(|| "planning was cut short too many times".into()),
+            job.error
+                .clone()
+                .unwrap_or_else(|| "planning was cut short too many times".into()),
             job.error_help.clone(),
         );
         retire_design(&job, &failure, store, failed_root, JobState::Failed)?;
@@ -483,6 +530,7 @@ mod tests {
             failed: tmp.path().join("failed"),
             spool: tmp.path().join("spool"),
             share: share.then(|| tmp.path().join("share")),
+            settle: Duration::ZERO,
         };
         (tmp, store, job, dirs)
     }
@@ -490,7 +538,14 @@ mod tests {
     #[test]
     fn success_publishes_outputs_and_spools_the_dat() {
         let (_tmp, store, job, dirs) = setup(true);
-        run_planning(&job, &FakePlanner(Ok(())), &store, &dirs, &Default::default()).unwrap();
+        run_planning(
+            &job,
+            &FakePlanner(Ok(())),
+            &store,
+            &dirs,
+            &Default::default(),
+        )
+        .unwrap();
         let job = store.job(&job.id).unwrap();
         assert_eq!(job.state, super::super::store::JobState::Planned);
         assert!(job.out_dir.join("knitting_map.json").is_file());
@@ -546,7 +601,14 @@ mod tests {
     #[test]
     fn a_planner_panic_fails_the_job_instead_of_the_daemon() {
         let (tmp, store, job, dirs) = setup(false);
-        run_planning(&job, &FakePlanner(Err("panic")), &store, &dirs, &Default::default()).unwrap();
+        run_planning(
+            &job,
+            &FakePlanner(Err("panic")),
+            &store,
+            &dirs,
+            &Default::default(),
+        )
+        .unwrap();
         let text = fs::read_to_string(tmp.path().join("failed/vest/error.txt")).unwrap();
         assert!(text.contains("crashed: index out of bounds"), "{text}");
     }

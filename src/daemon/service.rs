@@ -174,6 +174,7 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
             failed: config.paths.failed.clone(),
             spool: config.spool_dir(),
             share: config.share.dir.clone(),
+            settle: Duration::from_secs_f64(config.inbox.settle_seconds),
         },
         backoff: Backoff {
             initial: Duration::from_secs_f64(config.share.retry_initial_seconds),
@@ -220,9 +221,7 @@ fn wakes_the_loop(kind: &notify::EventKind) -> bool {
         EventKind::Access(_)
         | EventKind::Other
         | EventKind::Modify(ModifyKind::Metadata(MetadataKind::AccessTime)) => false,
-        EventKind::Any | EventKind::Create(_) | EventKind::Modify(_) | EventKind::Remove(_) => {
-            true
-        }
+        EventKind::Any | EventKind::Create(_) | EventKind::Modify(_) | EventKind::Remove(_) => true,
     }
 }
 
@@ -387,7 +386,8 @@ impl MainLoop {
                 let _permit = permit;
                 let span = tracing::info_span!("plan", job = %job.id);
                 let _guard = span.enter();
-                let result = planning::run_planning(&job, planner.as_ref(), &store, &dirs, &cancels);
+                let result =
+                    planning::run_planning(&job, planner.as_ref(), &store, &dirs, &cancels);
                 let mut backoff = backoff.lock().unwrap_or_else(|p| p.into_inner());
                 match result {
                     Ok(()) => backoff.succeeded(),

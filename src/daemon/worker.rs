@@ -42,9 +42,17 @@ const TICK: Duration = Duration::from_millis(100);
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum WorkerMessage {
-    Stage { name: String, total: u64 },
-    Advance { done: u64 },
-    Finish { name: String, seconds: f64 },
+    Stage {
+        name: String,
+        total: u64,
+    },
+    Advance {
+        done: u64,
+    },
+    Finish {
+        name: String,
+        seconds: f64,
+    },
     Planned {
         outputs: Vec<PathBuf>,
         dat: Option<PathBuf>,
@@ -145,49 +153,69 @@ impl Planner for ChildPlanner {
 
 /// Reads the child's messages until it ends, enforcing the time limit and the cancel flag.
 /// Returns how it ended and the tail of its stderr.
+///
+/// The pipes are read on threads of their own that this function does not wait for: if
+/// something the child started kept a pipe open after the child died, planning would
+/// otherwise never end.
 fn supervise(child: &mut Child, limit: Duration, progress: &dyn Progress) -> (Ending, String) {
     let pid = child.id();
-    let stdout = child.stdout.take();
-    let stderr = child.stderr.take();
     let (tx, rx) = mpsc::channel::<Option<WorkerMessage>>();
+    if let Some(stdout) = child.stdout.take() {
+        std::thread::spawn(move || read_messages(stdout, tx));
+    }
+    let (tail_tx, tail_rx) = mpsc::channel::<String>();
+    if let Some(stderr) = child.stderr.take() {
+        std::thread::spawn(move || {
+            let _ = tail_tx.send(forward_stderr(stderr, pid));
+        });
+    }
     let started = Instant::now();
     let mut said = None;
     let mut stopped = None;
-    let tail = std::thread::scope(|scope| {
-        let err_reader = scope.spawn(move || forward_stderr(stderr, pid));
-        scope.spawn(move || read_messages(stdout, tx));
-        loop {
-            match rx.recv_timeout(TICK) {
-                Ok(Some(message)) => match message {
-                    WorkerMessage::Stage { name, total } => progress.stage(&name, total),
-                    WorkerMessage::Advance { done } => progress.advance(done),
-                    WorkerMessage::Finish { name, seconds } => progress.finish_stage(&name, seconds),
-                    WorkerMessage::Planned { outputs, dat } => {
-                        said = Some(Ok(PlanOutcome { outputs, dat }))
-                    }
-                    WorkerMessage::Failed { message, help } => {
-                        said = Some(Err(PlanFailure::new(message, help)))
-                    }
-                },
-                // stdout closed: the child is exiting.
-                Ok(None) | Err(mpsc::RecvTimeoutError::Disconnected) => break,
-                Err(mpsc::RecvTimeoutError::Timeout) => {}
+    // Once the child has exited, what it wrote is read until the pipe ends or this passes.
+    let mut exited_at: Option<Instant> = None;
+    let status = loop {
+        let message = match rx.recv_timeout(TICK) {
+            Ok(Some(message)) => Some(message),
+            Ok(None) | Err(mpsc::RecvTimeoutError::Disconnected) => {
+                // stdout is closed: the child is exiting.
+                break child.wait();
             }
-            if stopped.is_none() {
-                if progress.cancelled() {
-                    stopped = Some(Ending::Cancelled);
-                } else if started.elapsed() > limit {
-                    stopped = Some(Ending::TimedOut);
-                }
-                if stopped.is_some() {
-                    // Not reaped yet, so the pid is still this child's.
-                    let _ = child.kill();
-                }
+            Err(mpsc::RecvTimeoutError::Timeout) => None,
+        };
+        match message {
+            Some(WorkerMessage::Stage { name, total }) => progress.stage(&name, total),
+            Some(WorkerMessage::Advance { done }) => progress.advance(done),
+            Some(WorkerMessage::Finish { name, seconds }) => progress.finish_stage(&name, seconds),
+            Some(WorkerMessage::Planned { outputs, dat }) => {
+                said = Some(Ok(PlanOutcome { outputs, dat }))
+            }
+            Some(WorkerMessage::Failed { message, help }) => {
+                said = Some(Err(PlanFailure::new(message, help)))
+            }
+            None => {}
+        }
+        if stopped.is_none() {
+            if progress.cancelled() {
+                stopped = Some(Ending::Cancelled);
+            } else if started.elapsed() > limit {
+                stopped = Some(Ending::TimedOut);
+            }
+            if stopped.is_some() {
+                // Not reaped yet, so the pid is still this child's.
+                let _ = child.kill();
+                break child.wait();
             }
         }
-        err_reader.join().unwrap_or_default()
-    });
-    let status = child.wait();
+        match (exited_at, child.try_wait()) {
+            (None, Ok(Some(_))) => exited_at = Some(Instant::now()),
+            (Some(at), _) if at.elapsed() > Duration::from_secs(2) => break child.wait(),
+            _ => {}
+        }
+    };
+    let tail = tail_rx
+        .recv_timeout(Duration::from_secs(2))
+        .unwrap_or_default();
     let ending = match (stopped, said, status) {
         (Some(stop), _, _) => stop,
         (None, Some(result), _) => Ending::Said(result),
@@ -201,9 +229,9 @@ fn supervise(child: &mut Child, limit: Duration, progress: &dyn Progress) -> (En
 }
 
 /// Decodes the child's stdout line by line; sends `None` at the end.
-fn read_messages(stdout: Option<impl Read>, tx: mpsc::Sender<Option<WorkerMessage>>) {
-    if let Some(out) = stdout {
-        let mut reader = BufReader::new(out);
+fn read_messages(stdout: impl Read, tx: mpsc::Sender<Option<WorkerMessage>>) {
+    {
+        let mut reader = BufReader::new(stdout);
         while let Some(line) = read_bounded_line(&mut reader, MAX_LINE_BYTES) {
             match serde_json::from_slice::<WorkerMessage>(&line) {
                 Ok(message) => {
@@ -224,12 +252,9 @@ fn read_messages(stdout: Option<impl Read>, tx: mpsc::Sender<Option<WorkerMessag
 
 /// Forwards the child's log lines to the daemon's log; returns the last bytes for a crash
 /// report.
-fn forward_stderr(stderr: Option<impl Read>, pid: u32) -> String {
+fn forward_stderr(stderr: impl Read, pid: u32) -> String {
     let mut tail = String::new();
-    let Some(err) = stderr else {
-        return tail;
-    };
-    let mut reader = BufReader::new(err);
+    let mut reader = BufReader::new(stderr);
     while let Some(line) = read_bounded_line(&mut reader, 64 * 1024) {
         let line = String::from_utf8_lossy(&line);
         let line = bounded(line.trim_end(), 1000);
@@ -374,16 +399,15 @@ fn plan_in_worker(args: &WorkerArgs, progress: &LineProgress) -> Result<PlanOutc
     }
     let config = PlanConfig::load(args.patterns.as_deref(), args.machines.as_deref())
         .map_err(|e| PlanFailure::from_diagnostic(&e))?;
-    let design =
-        crate::design::load(&args.design).map_err(|e| PlanFailure::from_diagnostic(&e))?;
+    let design = crate::design::load(&args.design).map_err(|e| PlanFailure::from_diagnostic(&e))?;
     if let Some(budget) = args.memory_limit_bytes {
         let estimate = pipeline::estimate_plan_memory(&design);
         if estimate > budget {
             return Err(PlanFailure::over_budget(estimate, budget));
         }
     }
-    let plan = pipeline::plan(&design, &config, progress)
-        .map_err(|e| PlanFailure::from_diagnostic(&e))?;
+    let plan =
+        pipeline::plan(&design, &config, progress).map_err(|e| PlanFailure::from_diagnostic(&e))?;
     let summary =
         pipeline::write_plan(&plan, &args.out).map_err(|e| PlanFailure::from_diagnostic(&e))?;
     Ok(PlanOutcome {
@@ -448,10 +472,7 @@ impl Progress for LineProgress<'_> {
     }
 
     fn advance(&self, done: u64) {
-        let mut last = self
-            .last_advance
-            .lock()
-            .unwrap_or_else(|p| p.into_inner());
+        let mut last = self.last_advance.lock().unwrap_or_else(|p| p.into_inner());
         if last.is_some_and(|t| t.elapsed() < Duration::from_millis(100)) {
             return;
         }

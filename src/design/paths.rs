@@ -52,7 +52,10 @@ pub fn read_design_file(path: &Path, limit: u64) -> Result<String, DesignError> 
     String::from_utf8(bytes).map_err(|e| {
         unreadable(std::io::Error::new(
             std::io::ErrorKind::InvalidData,
-            format!("not UTF-8 text (invalid byte at offset {})", e.utf8_error().valid_up_to()),
+            format!(
+                "not UTF-8 text (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ),
         ))
     })
 }

@@ -48,9 +48,9 @@ pub fn parse_obj(text: &str, name: &str) -> Result<TriMesh, MeshError> {
                 }
                 let mut xyz = [0.0; 3];
                 for (k, word) in numbers.iter().take(3).enumerate() {
-                    let value: f64 = word
-                        .parse()
-                        .map_err(|_| syntax(line_no, format!("`{}` is not a number", quote(word))))?;
+                    let value: f64 = word.parse().map_err(|_| {
+                        syntax(line_no, format!("`{}` is not a number", quote(word)))
+                    })?;
                     if !value.is_finite() {
                         return Err(MeshError::NonFiniteCoordinate {
                             path: name.to_string(),
@@ -80,7 +80,10 @@ pub fn parse_obj(text: &str, name: &str) -> Result<TriMesh, MeshError> {
                 for (k, corner) in corners.iter().enumerate() {
                     let index_text = corner.split('/').next().unwrap_or("");
                     let index: i64 = index_text.parse().map_err(|_| {
-                        syntax(line_no, format!("`{}` is not a vertex index", quote(corner)))
+                        syntax(
+                            line_no,
+                            format!("`{}` is not a vertex index", quote(corner)),
+                        )
                     })?;
                     let n = positions.len() as i64;
                     let resolved = if index > 0 { index - 1 } else { n + index };

@@ -243,7 +243,10 @@ pub(crate) mod inproc {
             self.svc().client()
         }
 
-        pub(crate) fn get<T: serde::de::DeserializeOwned>(&self, path: &str) -> Result<T, DaemonError> {
+        pub(crate) fn get<T: serde::de::DeserializeOwned>(
+            &self,
+            path: &str,
+        ) -> Result<T, DaemonError> {
             self.rt.block_on(self.client().get(path))
         }
 

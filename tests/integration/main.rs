@@ -7,6 +7,7 @@ mod console;
 mod daemon;
 mod design;
 mod field;
+mod hardening;
 mod hil;
 mod machine;
 mod pipeline;
