@@ -46,17 +46,14 @@ impl PlanConfig {
     pub fn load(patterns: Option<&Path>, machines: Option<&Path>) -> Result<PlanConfig, PlanError> {
         let patterns = match patterns {
             Some(path) => {
-                let text =
-                    std::fs::read_to_string(path).map_err(|source| PlanError::ReadConfig {
-                        path: path.to_path_buf(),
-                        source,
-                    })?;
-                PatternLibrary::from_toml_str(&text, &path.display().to_string())?
+                PatternLibrary::from_toml_str(&read_site_file(path)?, &path.display().to_string())?
             }
             None => PatternLibrary::bundled()?,
         };
         let machines = match machines {
-            Some(path) => MachineCatalog::load(path)?,
+            Some(path) => {
+                MachineCatalog::from_toml(&read_site_file(path)?, &path.display().to_string())?
+            }
             None => MachineCatalog::bundled(),
         };
         Ok(PlanConfig { patterns, machines })
@@ -66,6 +63,17 @@ impl PlanConfig {
     pub fn bundled() -> Result<PlanConfig, PlanError> {
         PlanConfig::load(None, None)
     }
+}
+
+/// Largest site configuration file (`patterns.toml`, `machines.toml`) read.
+const MAX_SITE_FILE_BYTES: u64 = 4 * 1024 * 1024;
+
+/// Reads a site configuration file: a regular file, bounded in size (as design files are).
+fn read_site_file(path: &Path) -> Result<String, PlanError> {
+    crate::design::read_design_file(path, MAX_SITE_FILE_BYTES).map_err(|e| PlanError::ReadConfig {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    })
 }
 
 /// Errors of planning a design, one variant per stage.
@@ -524,9 +532,11 @@ pub fn plan(
 /// measured as the peak resident size of `knitd plan` on sheets and hemispheres (docs/daemon.md,
 /// "Planning limits"), with a margin.
 pub fn estimate_plan_memory(design: &Design) -> u64 {
-    const BASE: f64 = 64.0 * (1 << 20) as f64;
-    const PER_STITCH: f64 = 800.0;
-    const PER_TRIANGLE: f64 = 4000.0;
+    // Measured peak resident sizes (docs/daemon.md, "Planning limits"): about 1.2 KiB per
+    // stitch and 0.83 KiB per garment triangle over a ~10 MiB base; here with a 1.5× margin.
+    const BASE: f64 = 32.0 * (1 << 20) as f64;
+    const PER_STITCH: f64 = 1.8 * 1024.0;
+    const PER_TRIANGLE: f64 = 1.25 * 1024.0;
     let k = &design.knitting;
     let stitches = design.garment.area() / (k.stitch_width_mm * k.stitch_height_mm);
     let triangles = design.garment.triangle_count() as f64;

@@ -184,7 +184,7 @@ async fn execute(client: &ApiClient, command: CtlCommand, json: bool) -> Result<
             }
         }
         CtlCommand::Jobs => {
-            let jobs = all_jobs(&client).await?;
+            let jobs = all_jobs(client).await?;
             if json {
                 print_json(&jobs);
             } else {

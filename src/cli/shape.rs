@@ -127,7 +127,8 @@ fn shape_label(name: ShapeName) -> &'static str {
 pub fn run(args: Args) -> miette::Result<()> {
     let shape = args.shape()?;
     let mesh = shape.build()?;
-    crate::mesh::write_obj(&args.output, &mesh)?;
+    crate::atomic::write_atomic(&args.output, crate::mesh::format_obj(&mesh).as_bytes())
+        .map_err(|e| miette::miette!("cannot write {}: {e}", args.output.display()))?;
     println!(
         "{}: {} {} vertices, {} triangles, {:.1} mm²",
         args.output.display(),

@@ -8,7 +8,9 @@ mod body;
 pub mod elastic;
 mod error;
 pub mod material;
+mod options;
 mod paths;
+mod source;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -16,18 +18,17 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub use error::DesignError;
+pub use options::{Placement, SeamMode};
 pub use paths::{read_design_file, resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
+pub use source::FieldSource;
 
 /// Largest `design.toml` (a real one is a few kilobytes).
 pub const MAX_DESIGN_TOML_BYTES: u64 = 1024 * 1024;
 
 use crate::compensate::CompensateOptions;
-use crate::field::FieldSource;
-use crate::machine::stream::Placement;
 use crate::material::PatternOverride;
 use crate::mesh::seam::Seam;
 use crate::mesh::TriMesh;
-use crate::tiling::SeamMode;
 use elastic::{ElasticDesign, ElasticFile};
 use material::MaterialSpec;
 

@@ -7,8 +7,8 @@ use nalgebra::Vector3;
 use super::error::DesignError;
 use super::garment::invalid;
 use super::material::MaterialSpec;
+use super::FieldSource;
 use super::{KnittingSettings, MachineSettings};
-use crate::field::FieldSource;
 use crate::mesh::TriMesh;
 
 /// Finer than any knitting machine's stitch.

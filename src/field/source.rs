@@ -1,153 +1,23 @@
 //! Where the geodesic field starts: the `[knitting.source]` table and its resolution onto a mesh.
 
 use nalgebra::Vector3;
-use serde::{Deserialize, Serialize};
 
 use super::FieldError;
 use crate::mesh::{Adjacency, TriMesh};
 
-/// The geodesic source, as written in `[knitting.source]` (exactly one key).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(try_from = "SourceTable", into = "SourceTable")]
-pub enum FieldSource {
-    /// `boundary = true`: the whole boundary of the garment.
-    Boundary,
-    /// `vertices = [..]`: a chain of mesh vertices joined by edges (one vertex = a point).
-    Vertices(Vec<u32>),
-    /// `plane = { point, normal }`: the mesh's intersection with a plane. The field is signed:
-    /// negative on the side the normal points away from.
-    Plane {
-        point: Vector3<f64>,
-        normal: Vector3<f64>,
-    },
-    /// `point = [x, y, z]`: the boundary point nearest to this position.
-    Point(Vector3<f64>),
-}
+pub use crate::design::FieldSource;
 
-/// The TOML shape of [`FieldSource`]: every key optional, exactly one must be given.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct SourceTable {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    boundary: Option<bool>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    vertices: Option<Vec<u32>>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    plane: Option<PlaneTable>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    point: Option<[f64; 3]>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PlaneTable {
-    point: [f64; 3],
-    normal: [f64; 3],
-}
-
-impl TryFrom<SourceTable> for FieldSource {
-    type Error = String;
-
-    fn try_from(t: SourceTable) -> Result<Self, String> {
-        let given = [
-            t.boundary.is_some(),
-            t.vertices.is_some(),
-            t.plane.is_some(),
-            t.point.is_some(),
-        ]
-        .iter()
-        .filter(|&&g| g)
-        .count();
-        if given != 1 {
-            return Err(format!(
-                "give exactly one of `boundary`, `vertices`, `plane`, `point` ({given} given)"
-            ));
-        }
-        let source = if let Some(b) = t.boundary {
-            if !b {
-                return Err(
-                    "`boundary = false` names no source; use `boundary = true` or another key"
-                        .into(),
-                );
-            }
-            FieldSource::Boundary
-        } else if let Some(v) = t.vertices {
-            FieldSource::Vertices(v)
-        } else if let Some(p) = t.plane {
-            FieldSource::Plane {
-                point: p.point.into(),
-                normal: p.normal.into(),
-            }
-        } else if let Some(p) = t.point {
-            FieldSource::Point(p.into())
-        } else {
-            unreachable!("exactly one key was counted above")
-        };
-        source.validate().map_err(|e| e.to_string())?;
-        Ok(source)
-    }
-}
-
-impl From<FieldSource> for SourceTable {
-    fn from(s: FieldSource) -> SourceTable {
-        let mut t = SourceTable::default();
-        match s {
-            FieldSource::Boundary => t.boundary = Some(true),
-            FieldSource::Vertices(v) => t.vertices = Some(v),
-            FieldSource::Plane { point, normal } => {
-                t.plane = Some(PlaneTable {
-                    point: point.into(),
-                    normal: normal.into(),
-                })
-            }
-            FieldSource::Point(p) => t.point = Some(p.into()),
-        }
-        t
-    }
-}
-
+// `FieldSource` is what the user wrote (`design` owns it); resolving it onto a mesh is the
+// field's work, so that part of its impl lives here.
 impl FieldSource {
-    /// Checks what can be checked without a mesh: finite coordinates, a non-zero normal, a
-    /// non-empty vertex list.
-    pub fn validate(&self) -> Result<(), FieldError> {
-        let finite = |v: &Vector3<f64>| v.iter().all(|c| c.is_finite());
-        let invalid = |reason: &str| {
-            Err(FieldError::InvalidSource {
-                reason: reason.to_string(),
-            })
-        };
-        match self {
-            FieldSource::Boundary => Ok(()),
-            FieldSource::Vertices(v) if v.is_empty() => invalid("`vertices` is empty"),
-            FieldSource::Vertices(_) => Ok(()),
-            FieldSource::Plane { point, normal } => {
-                if !finite(point) || !finite(normal) {
-                    invalid("`plane` has a coordinate that is not a finite number")
-                } else if normal.norm() == 0.0 {
-                    invalid("`plane.normal` is the zero vector")
-                } else {
-                    Ok(())
-                }
-            }
-            FieldSource::Point(p) if !finite(p) => {
-                invalid("`point` has a coordinate that is not a finite number")
-            }
-            FieldSource::Point(_) => Ok(()),
-        }
-    }
-
-    /// Whether the field from this source is signed (negative on one side).
-    pub fn is_signed(&self) -> bool {
-        matches!(self, FieldSource::Plane { .. })
-    }
-
     /// Resolves the source on `mesh` into vertices, edges and edge points.
     pub fn resolve(
         &self,
         mesh: &TriMesh,
         adjacency: &Adjacency,
     ) -> Result<ResolvedSource, FieldError> {
-        self.validate()?;
+        self.validate()
+            .map_err(|reason| FieldError::InvalidSource { reason })?;
         let mut resolved = ResolvedSource::default();
         match self {
             FieldSource::Boundary => {
@@ -331,6 +201,7 @@ impl ResolvedSource {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde::{Deserialize, Serialize};
 
     #[derive(Deserialize)]
     struct Wrapper {

@@ -154,14 +154,6 @@ pub enum ProfileError {
         source: Box<toml::de::Error>,
     },
 
-    #[error("{file}: cannot read: {source}")]
-    #[diagnostic(help("check the path of the machine profiles file and its permissions"))]
-    Read {
-        file: String,
-        #[source]
-        source: std::io::Error,
-    },
-
     #[error("{file}: machine `{name}` is defined twice")]
     #[diagnostic(help("profile names must be unique; rename or remove one of them"))]
     Duplicate { file: String, name: String },
@@ -188,16 +180,6 @@ impl MachineCatalog {
         })?;
         catalog.check(file)?;
         Ok(catalog)
-    }
-
-    /// Reads a `machines.toml` from disk.
-    pub fn load(path: &std::path::Path) -> Result<MachineCatalog, ProfileError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Read {
-            file: file.clone(),
-            source,
-        })?;
-        MachineCatalog::from_toml(&text, &file)
     }
 
     /// The catalogue compiled into knitd.

@@ -99,16 +99,7 @@ pub enum PassKind {
     BindOff,
 }
 
-/// Where wale 0 of the knitting map sits on the needle bed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Placement {
-    /// Centre the map's wales on the bed.
-    #[default]
-    Centered,
-    /// Put wale 0 on this needle index (0 = leftmost).
-    Needle(u16),
-}
+pub use crate::design::Placement;
 
 /// Errors of needle-stream generation and of reading `needles.jsonl`.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]

@@ -33,20 +33,6 @@ pub enum MeshError {
         limit: u64,
     },
 
-    #[error("cannot {action} `{path}`: {source}")]
-    #[diagnostic(
-        code(knitd::mesh::io),
-        help(
-            "check that the file exists, is readable (or its folder writable) and is not a folder"
-        )
-    )]
-    Io {
-        action: &'static str,
-        path: String,
-        #[source]
-        source: std::io::Error,
-    },
-
     #[error("{path}:{line}: {message}")]
     #[diagnostic(
         code(knitd::mesh::obj_syntax),

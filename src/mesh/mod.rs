@@ -16,8 +16,8 @@ pub mod topology;
 
 pub use cut::{cut_across, cut_along_path, CutMesh};
 pub use error::MeshError;
-pub use obj::{format_obj, parse_obj, read_obj, write_obj};
-pub use ply::{format_ply, format_ply_with_distance, write_ply_with_distance};
+pub use obj::{format_obj, parse_obj};
+pub use ply::{format_ply, format_ply_with_distance};
 pub use shapes::Shape;
 pub use topology::{check_topology, Adjacency, TopologyReport, NO_FACE};
 

@@ -1,6 +1,6 @@
 //! Wavefront OBJ reading and writing (triangles only).
 //!
-//! `parse_obj` / `format_obj` are pure; `read_obj` / `write_obj` are the IO edges around them.
+//! `parse_obj` / `format_obj` are pure: files are read by `design` and written at the edges.
 //! Read: `v x y z` (an optional 4th weight or 3 colour components are ignored), `f` with
 //! 1-based or negative indices and `a/t/n` forms, `g`/`o` names become face groups; `vt`,
 //! `vn`, `vp`, `s`, `l`, `mtllib`, `usemtl` and comments are ignored. Anything else is an
@@ -8,14 +8,10 @@
 
 use crate::text::quote;
 use std::fmt::Write as _;
-use std::path::Path;
 
 use nalgebra::Vector3;
 
 use super::{MeshError, TriMesh};
-
-/// Largest OBJ file read (bytes): far beyond any garment (a 1M-triangle OBJ is ~60 MB).
-pub const MAX_OBJ_BYTES: u64 = 512 * 1024 * 1024;
 
 /// Parses OBJ text. `name` is used in error messages (usually the file path).
 pub fn parse_obj(text: &str, name: &str) -> Result<TriMesh, MeshError> {
@@ -180,32 +176,6 @@ pub fn format_obj(mesh: &TriMesh) -> String {
     out
 }
 
-/// Reads an OBJ file (at most [`MAX_OBJ_BYTES`]).
-pub fn read_obj(path: &Path) -> Result<TriMesh, MeshError> {
-    let io = |source| MeshError::Io {
-        action: "read",
-        path: path.display().to_string(),
-        source,
-    };
-    let size = std::fs::metadata(path).map_err(io)?.len();
-    if size > MAX_OBJ_BYTES {
-        return Err(io(std::io::Error::other(format!(
-            "the file is {size} bytes, more than the {MAX_OBJ_BYTES} a garment mesh may have"
-        ))));
-    }
-    let text = std::fs::read_to_string(path).map_err(io)?;
-    parse_obj(&text, &path.display().to_string())
-}
-
-/// Writes a mesh as OBJ (atomically: readers never see a half-written file).
-pub fn write_obj(path: &Path, mesh: &TriMesh) -> Result<(), MeshError> {
-    crate::atomic::write_atomic(path, format_obj(mesh).as_bytes()).map_err(|source| MeshError::Io {
-        action: "write",
-        path: path.display().to_string(),
-        source,
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -307,17 +277,5 @@ mod tests {
             assert!(expected(&err), "{text:?} gave {err:?}");
             assert!(err.to_string().contains("garment.obj"), "{err}");
         }
-    }
-
-    #[test]
-    fn file_io_errors_name_the_path() {
-        let dir = tempfile::tempdir().expect("temp dir");
-        let missing = dir.path().join("missing.obj");
-        let err = read_obj(&missing).expect_err("missing file");
-        assert!(err.to_string().contains("missing.obj"));
-        let path = dir.path().join("m.obj");
-        let mesh = Shape::Sleeve(Sleeve::default()).build().expect("valid");
-        write_obj(&path, &mesh).expect("writes");
-        assert_eq!(read_obj(&path).expect("reads"), mesh);
     }
 }

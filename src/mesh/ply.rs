@@ -5,9 +5,7 @@
 //! `element face M` with `list uchar int vertex_indices`. `float` is 32-bit IEEE, as the PLY
 //! format defines it.
 
-use std::path::Path;
-
-use super::{MeshError, TriMesh};
+use super::TriMesh;
 
 /// Formats `mesh` with one `distance` value per vertex as binary little-endian PLY.
 /// Panics if `distance` does not have one value per vertex (a caller bug, not user input).
@@ -80,21 +78,6 @@ pub fn format_ply(
         }
     }
     out
-}
-
-/// Writes [`format_ply_with_distance`] to `path` atomically.
-pub fn write_ply_with_distance(
-    path: &Path,
-    mesh: &TriMesh,
-    distance: &[f64],
-) -> Result<(), MeshError> {
-    crate::atomic::write_atomic(path, &format_ply_with_distance(mesh, distance)).map_err(|source| {
-        MeshError::Io {
-            action: "write",
-            path: path.display().to_string(),
-            source,
-        }
-    })
 }
 
 #[cfg(test)]

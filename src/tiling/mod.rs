@@ -58,16 +58,7 @@ pub enum TilingError {
     },
 }
 
-/// How pattern coordinates are flooded.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum SeamMode {
-    /// Flood without crossing the MST paths between singular vertices (paper §5.2).
-    #[default]
-    Mst,
-    /// Plain breadth-first flooding from one stitch per region.
-    Bfs,
-}
+pub use crate::design::SeamMode;
 
 /// Options of [`tile`].
 #[derive(Debug, Clone, Default)]

@@ -1,7 +1,7 @@
 //! Field area: `knitd shape`, OBJ/PLY files, topology of the shapes, the field on read meshes.
 
 use knitd::field::{prepare_field, FieldSource};
-use knitd::mesh::{check_topology, read_obj, write_ply_with_distance};
+use knitd::mesh::{check_topology, format_ply_with_distance, parse_obj};
 use nalgebra::Vector3;
 
 knitd_test!(shape_command_exports_disks, |dir| {
@@ -22,7 +22,7 @@ knitd_test!(shape_command_exports_disks, |dir| {
             .output()
             .expect("run knitd shape");
         assert!(status.status.success(), "{name}: {status:?}");
-        let mesh = read_obj(&out).expect("reads back");
+        let mesh = read_obj(&out);
         let report = check_topology(&mesh).expect("clean mesh");
         assert!(report.is_disk(), "{name}: {report:?}");
         assert_eq!(report.boundary_loops, 1, "{name}");
@@ -56,12 +56,16 @@ knitd_test!(field_of_a_read_mesh_is_written_as_ply, |dir| {
         .status()
         .expect("run knitd shape");
     assert!(status.success());
-    let mesh = read_obj(&obj).expect("reads");
+    let mesh = read_obj(&obj);
     let source = FieldSource::Point(Vector3::new(-100.0, 0.0, 0.0));
     let prepared = prepare_field(&mesh, &source, 3.0).expect("prepared");
     assert!(!prepared.cuts.is_empty(), "the peaks need cuts");
     let ply = dir.join("field.ply");
-    write_ply_with_distance(&ply, &prepared.mesh, &prepared.distance).expect("writes");
+    std::fs::write(
+        &ply,
+        format_ply_with_distance(&prepared.mesh, &prepared.distance),
+    )
+    .expect("writes");
     let bytes = std::fs::read(&ply).expect("reads ply");
     let header = String::from_utf8_lossy(&bytes[..400.min(bytes.len())]).to_string();
     assert!(header.starts_with("ply\nformat binary_little_endian 1.0\n"));
@@ -71,3 +75,9 @@ knitd_test!(field_of_a_read_mesh_is_written_as_ply, |dir| {
     )));
     assert!(header.contains("property float distance\n"));
 });
+
+/// An OBJ file this test wrote, parsed.
+fn read_obj(path: &std::path::Path) -> knitd::mesh::TriMesh {
+    let text = std::fs::read_to_string(path).expect("read the OBJ back");
+    parse_obj(&text, &path.display().to_string()).expect("parses")
+}

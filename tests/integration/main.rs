@@ -13,4 +13,5 @@ mod hil;
 mod machine;
 mod pipeline;
 mod plan;
+mod tidy;
 mod tiling;
