@@ -23,7 +23,7 @@ use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::machine::outputs::{self, OutputError, OutputFile};
 use crate::machine::profile::{MachineCatalog, ProfileError};
 use crate::material::{self, PatternError, PatternLibrary};
-use crate::mesh::{self, Adjacency, TriMesh};
+use crate::mesh::{self, TriMesh};
 use crate::progress::Progress;
 use crate::render::{self, RenderError, RenderOptions};
 use crate::stitch::{self, StitchError, StitchParams, StitchReport};
@@ -147,10 +147,9 @@ impl PlanError {
 pub struct SurfaceParams {
     pub stitch: StitchParams,
     pub courses: CourseParams,
+    /// The inverse geometry M̃, built when patterns' stitch sizes differ from the standard one
+    /// and `compensate.enabled` (off: M̃ = M, for comparisons).
     pub compensate: CompensateOptions,
-    /// Build the inverse geometry M̃ when patterns' stitch sizes differ from the standard one
-    /// (off: M̃ = M, for comparisons).
-    pub compensate_enabled: bool,
     pub tiling: TilingOptions,
     /// The longest float the target machines allow.
     pub max_float: u32,
@@ -166,7 +165,6 @@ impl SurfaceParams {
             stitch: StitchParams::new(stitch_width_mm, stitch_height_mm),
             courses: CourseParams::default(),
             compensate: CompensateOptions::default(),
-            compensate_enabled: true,
             tiling: TilingOptions::default(),
             max_float,
             break_long_floats: false,
@@ -216,8 +214,17 @@ pub struct SurfaceReport {
 pub struct CompensationReport {
     /// Whether M̃ was built (some pattern's stitch size is not the standard one).
     pub enabled: bool,
+    /// Local/global iterations run.
     pub iterations: usize,
-    pub last_move_mm: f64,
+    /// The most one more iteration would move a vertex of M̃ (mm), and the tolerance it was
+    /// held to (`tolerance` × the garment's bounding-box diagonal).
+    pub residual_mm: f64,
+    pub tolerance_mm: f64,
+    /// Whether the residual reached the tolerance.
+    pub converged: bool,
+    /// Cuts added because F̃ on M̃ closed isocurves that F on M did not (the last entries of
+    /// `cuts`).
+    pub recuts: usize,
     /// Per material level: wanted and achieved scales, areas, pattern stitch sizes.
     pub per_level: Vec<LevelCompensation>,
 }
@@ -261,9 +268,13 @@ pub fn plan_surface(
     })?;
     // Cutting only duplicates vertices: triangle t of the cut mesh is triangle t of the garment,
     // so the per-triangle levels apply to it as they are.
-    let compensated = clock.run("compensation", || {
+    let inverse = clock.run("compensation", || {
         progress.stage("compensation", 1);
-        compensate_geometry(&prepared, triangle_levels, library, params)
+        inverse_geometry(&prepared, triangle_levels, library, &params.compensate)
+    })?;
+    let (prepared, compensated) = clock.run("field-compensated", || {
+        progress.stage("field-compensated", 1);
+        field_on_inverse_geometry(prepared, inverse, triangle_levels, stitch_width)
     })?;
     let build = clock.run("stitch-mesh", || {
         stitch::stitch_mesh(
@@ -325,72 +336,110 @@ struct Compensated {
     report: CompensationReport,
 }
 
+/// What the compensation stage solved: the course frames and scales it used and M̃ (`None`
+/// when no pattern's stitch differs from the standard one, or compensation is off).
+struct Inverse {
+    frames: Vec<field::Frame>,
+    scales: Vec<(f64, f64)>,
+    solved: Option<compensate::InverseGeometry>,
+}
+
 /// Stitch-size compensation (paper §5.1): when the patterns' stitches differ from the standard
-/// size, build the inverse geometry M̃ and recompute the field on it from the same source. The
-/// source resolved on the cut garment carries over by connectivity: vertices stay vertices and
-/// points on edges keep their edge parameter (the paper's "keeping the barycentric coordinates").
-fn compensate_geometry(
+/// size, build the inverse geometry M̃ of the cut garment.
+fn inverse_geometry(
     prepared: &PreparedField,
     triangle_levels: &[u8],
     library: &PatternLibrary,
-    params: &SurfaceParams,
-) -> Result<Compensated, PlanError> {
+    options: &CompensateOptions,
+) -> Result<Inverse, PlanError> {
     let frames = field::triangle_frames(&prepared.mesh, &prepared.distance);
     let scales = compensate::scales_from_levels(triangle_levels, library)?;
-    let needed = params.compensate_enabled
+    let needed = options.enabled
         && scales
             .iter()
             .any(|&(c, w)| (c - 1.0).abs() > 1e-9 || (w - 1.0).abs() > 1e-9);
-    if !needed {
-        let unit = vec![(1.0, 1.0); scales.len()];
+    let solved = if needed {
+        Some(compensate::solve_inverse_geometry(
+            &prepared.mesh,
+            &frames,
+            &scales,
+            options,
+        )?)
+    } else {
+        None
+    };
+    Ok(Inverse {
+        frames,
+        scales,
+        solved,
+    })
+}
+
+/// The field F̃ on M̃ from the source of F (it carries over by connectivity: vertices stay
+/// vertices and points on edges keep their edge parameter, the paper's "keeping the barycentric
+/// coordinates"), with the garment and M̃ cut again where F̃ closes an isocurve that F did not.
+/// Returns the (possibly further cut) garment with F, and M̃ with F̃.
+fn field_on_inverse_geometry(
+    prepared: PreparedField,
+    inverse: Inverse,
+    triangle_levels: &[u8],
+    stitch_width_mm: f64,
+) -> Result<(PreparedField, Compensated), PlanError> {
+    let Some(solved) = inverse.solved else {
+        let unit = vec![(1.0, 1.0); inverse.scales.len()];
         let per_level = compensate::compensation_report(
             &prepared.mesh,
             &prepared.mesh,
-            &frames,
+            &inverse.frames,
             triangle_levels,
             &unit,
         )?;
-        return Ok(Compensated {
+        let compensated = Compensated {
             mesh: prepared.mesh.clone(),
             distance: prepared.distance.clone(),
             report: CompensationReport {
                 enabled: false,
                 iterations: 0,
-                last_move_mm: 0.0,
+                residual_mm: 0.0,
+                tolerance_mm: 0.0,
+                converged: true,
+                recuts: 0,
                 per_level,
             },
-        });
-    }
-    let inverse =
-        compensate::solve_inverse_geometry(&prepared.mesh, &frames, &scales, &params.compensate)?;
-    let adjacency = Adjacency::new(&inverse.mesh).map_err(FieldError::from)?;
-    let mut tilde =
-        field::distance_from(&inverse.mesh, &adjacency, prepared.source.clone(), false)?;
-    if prepared.signed {
-        // The side of the source is a property of the vertex, not of where M̃ moved it.
-        for (d, &before) in tilde.distance.iter_mut().zip(&prepared.distance) {
-            if before < 0.0 {
-                *d = -*d;
-            }
-        }
-    }
+        };
+        return Ok((prepared, compensated));
+    };
+    // The per-level figures compare M and M̃ before any recut (cutting moves no vertex).
     let per_level = compensate::compensation_report(
         &prepared.mesh,
-        &inverse.mesh,
-        &frames,
+        &solved.mesh,
+        &inverse.frames,
         triangle_levels,
-        &scales,
+        &inverse.scales,
     )?;
-    Ok(Compensated {
+    let deformed = field::prepare_deformed_field(&prepared, &solved.mesh, stitch_width_mm)?;
+    if !solved.converged {
+        tracing::warn!(
+            iterations = solved.iterations,
+            residual_mm = solved.residual_mm,
+            tolerance_mm = solved.tolerance_mm,
+            "the inverse geometry did not reach its tolerance; the plan uses the last iterate"
+        );
+    }
+    let compensated = Compensated {
         report: CompensationReport {
             enabled: true,
-            iterations: inverse.iterations,
-            last_move_mm: inverse.last_move_mm,
+            iterations: solved.iterations,
+            residual_mm: solved.residual_mm,
+            tolerance_mm: solved.tolerance_mm,
+            converged: solved.converged,
+            recuts: deformed.recuts.len(),
             per_level,
         },
-        mesh: inverse.mesh,
-        distance: tilde.distance,
-    })
+        mesh: deformed.mesh,
+        distance: deformed.distance,
+    };
+    Ok((deformed.prepared, compensated))
 }
 
 /// Everything the pipeline produced for one design.
@@ -542,6 +591,13 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
     let mut files: Vec<OutputFile> = vec![
         OutputFile {
             name: "field.ply".into(),
+            bytes: mesh::format_ply_with_distance(
+                &plan.surface.field.mesh,
+                &plan.surface.field.distance,
+            ),
+        },
+        OutputFile {
+            name: "field_compensated.ply".into(),
             bytes: mesh::format_ply_with_distance(
                 &plan.surface.mesh_tilde,
                 &plan.surface.distance_tilde,

@@ -174,12 +174,12 @@ fn bench_compensation(args: &Args, lib: &PatternLibrary) -> miette::Result<()> {
         timed(|| solve_inverse_geometry(&mesh, &frames, &scales, &CompensateOptions::default()));
     let solved = solved?;
     println!(
-        "compensation: {} triangles, {} vertices: {wall:.3} s (cpu {}), {} iterations, last move {:.2e} mm",
+        "compensation: {} triangles, {} vertices: {wall:.3} s (cpu {}), {} iterations, residual {:.2e} mm",
         mesh.triangle_count(),
         mesh.vertex_count(),
         cpu_text(cpu),
         solved.iterations,
-        solved.last_move_mm
+        solved.residual_mm
     );
     Ok(())
 }

@@ -21,12 +21,14 @@
 //! with F̃ recomputed there, and [`carry_levels`] brings each stitch's material level back from
 //! its location.
 
+mod anderson;
 pub mod locate;
+mod parallel;
+mod solve;
 
-use faer::prelude::Solve;
-use faer::sparse::{SparseColMat, Triplet};
-use faer::{Mat, Side};
-use nalgebra::{Matrix2x3, Matrix3x2, Vector2, Vector3};
+pub use solve::solve_inverse_geometry;
+
+use nalgebra::{Matrix3x2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::knitmap::{KnittingMap, StitchMesh};
@@ -35,10 +37,17 @@ use crate::material::{PatternError, PatternLibrary};
 use crate::mesh::TriMesh;
 
 use locate::TriangleLocator;
+use solve::check_inputs;
 
 /// Errors of the compensation stage.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]
 pub enum CompensateError {
+    #[error("compensation option `{key}` is {problem}")]
+    #[diagnostic(help(
+        "remove the key to use its default, which suits garments of every size (docs/patterns.md)"
+    ))]
+    BadOption { key: &'static str, problem: String },
+
     #[error("{what}: {found} given for {expected} triangles")]
     #[diagnostic(help(
         "pass one course frame and one scale pair per triangle of the garment mesh"
@@ -142,22 +151,60 @@ impl CourseDirection for crate::field::Frame {
     }
 }
 
-/// Options of [`inverse_geometry`].
+/// Options of the compensation (`[compensation]` of `design.toml`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CompensateOptions {
+    /// Build M̃ at all (off: the stitch mesh is built on M, for comparisons).
+    pub enabled: bool,
     /// Most local/global iterations.
     pub max_iterations: usize,
-    /// Stop when no vertex moved more than this fraction of the bounding-box diagonal.
+    /// Stop when one more iteration would move no vertex by more than this fraction of the
+    /// bounding-box diagonal.
     pub tolerance: f64,
 }
 
 impl Default for CompensateOptions {
     fn default() -> Self {
         CompensateOptions {
+            enabled: true,
             max_iterations: 50,
             tolerance: 1e-6,
         }
+    }
+}
+
+impl CompensateOptions {
+    /// The most iterations a design may ask for: far more than any garment needs, few enough
+    /// that a wrong value cannot keep a planner busy for hours.
+    pub const MAX_ITERATIONS: usize = 10_000;
+    /// The range of `tolerance` (a fraction of the garment's size): below, rounding decides;
+    /// above, M̃ would be off by more than a stitch on a garment of a few hundred mm.
+    pub const TOLERANCE_RANGE: (f64, f64) = (1e-12, 1e-3);
+
+    /// Checks the options; the error names the field and says what is wrong (one sentence).
+    pub fn validate(&self) -> Result<(), CompensateError> {
+        if !(1..=Self::MAX_ITERATIONS).contains(&self.max_iterations) {
+            return Err(CompensateError::BadOption {
+                key: "max_iterations",
+                problem: format!(
+                    "{}, not between 1 and {}",
+                    self.max_iterations,
+                    Self::MAX_ITERATIONS
+                ),
+            });
+        }
+        let (lo, hi) = Self::TOLERANCE_RANGE;
+        if !(self.tolerance >= lo && self.tolerance <= hi) {
+            return Err(CompensateError::BadOption {
+                key: "tolerance",
+                problem: format!(
+                    "{}, not a fraction of the garment's size between {lo:e} and {hi:e}",
+                    self.tolerance
+                ),
+            });
+        }
+        Ok(())
     }
 }
 
@@ -165,11 +212,34 @@ impl Default for CompensateOptions {
 #[derive(Debug, Clone)]
 pub struct InverseGeometry {
     pub mesh: TriMesh,
+    /// Local/global iterations run (each one global solve).
     pub iterations: usize,
-    /// Largest vertex move of the last iteration, mm.
-    pub last_move_mm: f64,
+    /// |G(x) − x|∞ at the last iterate: the most one more iteration would move a vertex, mm.
+    pub residual_mm: f64,
+    /// The tolerance the residual was held to: `tolerance` × the bounding-box diagonal, mm.
+    pub tolerance_mm: f64,
+    /// Whether the residual reached the tolerance within `max_iterations`.
+    pub converged: bool,
+    /// The energy Σ A_t |X_t − R_t Q_t|² (mm⁴) of M itself and of the result.
+    pub initial_energy: f64,
+    pub energy: f64,
+    /// Anderson proposals that would have raised the energy (the plain step was taken).
+    pub rejected_extrapolations: usize,
     /// Triangles whose course direction was (nearly) normal to them; their first edge was used.
     pub fallback_frames: usize,
+    /// Where the time went.
+    pub timings: SolveTimings,
+}
+
+/// Seconds spent in the parts of [`solve_inverse_geometry`] (for benchmarks; not part of any
+/// plan file but `report.json`'s `timings`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct SolveTimings {
+    /// Targets, incidence and the sparse Cholesky factorisation.
+    pub setup_s: f64,
+    pub local_s: f64,
+    pub global_s: f64,
+    pub anderson_s: f64,
 }
 
 /// A point on a triangle of M (or M̃: they share connectivity).
@@ -214,274 +284,6 @@ pub fn scales_from_levels(
             Ok((1.0 / size.course, 1.0 / size.wale))
         })
         .collect()
-}
-
-/// The local target of one triangle: weight (area), centred flat target corners, and the
-/// initial rotation (the triangle's own course/wale frame).
-struct Target {
-    weight: f64,
-    q: Matrix2x3<f64>,
-    frame: Matrix3x2<f64>,
-}
-
-fn check_inputs<F: CourseDirection>(
-    mesh: &TriMesh,
-    frames: &[F],
-    scales: &[(f64, f64)],
-) -> Result<(), CompensateError> {
-    let n = mesh.triangle_count();
-    if frames.len() != n {
-        return Err(CompensateError::CountMismatch {
-            what: "course frames",
-            expected: n,
-            found: frames.len(),
-        });
-    }
-    if scales.len() != n {
-        return Err(CompensateError::CountMismatch {
-            what: "scales",
-            expected: n,
-            found: scales.len(),
-        });
-    }
-    for (t, tri) in mesh.triangles.iter().enumerate() {
-        if let Some(&v) = tri.iter().find(|&&v| v as usize >= mesh.vertex_count()) {
-            return Err(CompensateError::VertexOutOfRange {
-                triangle: t,
-                vertex: v,
-                vertices: mesh.vertex_count(),
-            });
-        }
-        let (c, w) = scales[t];
-        if !(c.is_finite() && w.is_finite() && c > 0.0 && w > 0.0) {
-            return Err(CompensateError::BadScale {
-                triangle: t,
-                course: c,
-                wale: w,
-            });
-        }
-    }
-    Ok(())
-}
-
-fn targets<F: CourseDirection>(
-    mesh: &TriMesh,
-    frames: &[F],
-    scales: &[(f64, f64)],
-) -> (Vec<Target>, usize) {
-    let mut fallback = 0;
-    let targets = (0..mesh.triangle_count())
-        .map(|t| {
-            let [a, b, c] = mesh.corners(t);
-            let cross = (b - a).cross(&(c - a));
-            let area = 0.5 * cross.norm();
-            if area <= 1e-14 || !area.is_finite() {
-                return Target {
-                    weight: 0.0,
-                    q: Matrix2x3::zeros(),
-                    frame: Matrix3x2::zeros(),
-                };
-            }
-            let n = cross / (2.0 * area);
-            let d = frames[t].course_direction();
-            let mut course = d - n * d.dot(&n);
-            let tangent = course.norm();
-            // NaN-safe: a NaN length fails `is_finite` and takes the fallback too.
-            if !tangent.is_finite() || tangent <= 1e-9 * d.norm().max(1e-300) {
-                fallback += 1;
-                course = b - a;
-            }
-            let course = course.normalize();
-            let wale = n.cross(&course);
-            let (sc, sw) = scales[t];
-            let flat =
-                |p: Vector3<f64>| Vector2::new(sc * (p - a).dot(&course), sw * (p - a).dot(&wale));
-            let qs = [flat(a), flat(b), flat(c)];
-            let mean = (qs[0] + qs[1] + qs[2]) / 3.0;
-            let q = Matrix2x3::from_columns(&[qs[0] - mean, qs[1] - mean, qs[2] - mean]);
-            Target {
-                weight: area,
-                q,
-                frame: Matrix3x2::from_columns(&[course, wale]),
-            }
-        })
-        .collect();
-    (targets, fallback)
-}
-
-/// Connected components of the non-degenerate triangles; the lowest vertex of each is pinned.
-/// Vertices in no such triangle are pinned too (they stay where they are).
-fn pinned_vertices(mesh: &TriMesh, targets: &[Target]) -> Vec<bool> {
-    let n = mesh.vertex_count();
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(parent: &mut [u32], mut v: u32) -> u32 {
-        while parent[v as usize] != v {
-            parent[v as usize] = parent[parent[v as usize] as usize];
-            v = parent[v as usize];
-        }
-        v
-    }
-    let mut used = vec![false; n];
-    for (tri, target) in mesh.triangles.iter().zip(targets) {
-        if target.weight == 0.0 {
-            continue;
-        }
-        for &v in tri {
-            used[v as usize] = true;
-        }
-        for k in 1..3 {
-            let (a, b) = (find(&mut parent, tri[0]), find(&mut parent, tri[k]));
-            if a != b {
-                parent[a.max(b) as usize] = a.min(b);
-            }
-        }
-    }
-    let mut pinned = vec![false; n];
-    let mut root_done = vec![false; n];
-    for v in 0..n {
-        if !used[v] {
-            pinned[v] = true;
-            continue;
-        }
-        let r = find(&mut parent, v as u32) as usize;
-        if !root_done[r] {
-            root_done[r] = true;
-            pinned[v] = true;
-        }
-    }
-    pinned
-}
-
-/// Computes M̃ for the given per-triangle course directions and scales; see the module docs.
-pub fn solve_inverse_geometry<F: CourseDirection>(
-    mesh: &TriMesh,
-    frames: &[F],
-    per_triangle_scale: &[(f64, f64)],
-    options: &CompensateOptions,
-) -> Result<InverseGeometry, CompensateError> {
-    check_inputs(mesh, frames, per_triangle_scale)?;
-    let n = mesh.vertex_count();
-    let (targets, fallback_frames) = targets(mesh, frames, per_triangle_scale);
-    let pinned = pinned_vertices(mesh, &targets);
-    let total_area: f64 = targets.iter().map(|t| t.weight).sum();
-    let pin_weight = total_area.max(1.0);
-
-    // System matrix: Σ_t A_t (I − 11ᵀ/3) on each triangle's vertices, plus the pins.
-    let mut triplets = Vec::with_capacity(9 * targets.len() + n);
-    for (tri, target) in mesh.triangles.iter().zip(&targets) {
-        if target.weight == 0.0 {
-            continue;
-        }
-        for (i, &vi) in tri.iter().enumerate() {
-            for (j, &vj) in tri.iter().enumerate() {
-                if vj <= vi {
-                    // Lower triangle (row ≥ col) only: faer reads the side we name.
-                    let centring = if i == j { 2.0 / 3.0 } else { -1.0 / 3.0 };
-                    triplets.push(Triplet::new(
-                        vi as usize,
-                        vj as usize,
-                        target.weight * centring,
-                    ));
-                }
-            }
-        }
-    }
-    for (v, &p) in pinned.iter().enumerate() {
-        if p {
-            triplets.push(Triplet::new(v, v, pin_weight));
-        }
-    }
-    let matrix =
-        SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &triplets).map_err(|e| {
-            CompensateError::Factorisation {
-                message: format!("{e:?}"),
-            }
-        })?;
-    let llt = matrix
-        .sp_cholesky(Side::Lower)
-        .map_err(|e| CompensateError::Factorisation {
-            message: e.to_string(),
-        })?;
-
-    let diagonal = {
-        let mut lo = Vector3::repeat(f64::INFINITY);
-        let mut hi = Vector3::repeat(f64::NEG_INFINITY);
-        for p in &mesh.positions {
-            lo = lo.inf(p);
-            hi = hi.sup(p);
-        }
-        if mesh.positions.is_empty() {
-            1.0
-        } else {
-            (hi - lo).norm().max(1e-12)
-        }
-    };
-    let mut x = mesh.positions.clone();
-    let mut rotations: Vec<Matrix3x2<f64>> = targets.iter().map(|t| t.frame).collect();
-    let mut iterations = 0;
-    let mut last_move = 0.0;
-    for _ in 0..options.max_iterations {
-        iterations += 1;
-        // Local step (skipped on the first iteration: the triangles' own frames are the best
-        // guess before anything moved).
-        if iterations > 1 {
-            for ((tri, target), r) in mesh.triangles.iter().zip(&targets).zip(&mut rotations) {
-                if target.weight == 0.0 {
-                    continue;
-                }
-                let ps = tri.map(|v| x[v as usize]);
-                let mean = (ps[0] + ps[1] + ps[2]) / 3.0;
-                let xs =
-                    nalgebra::Matrix3::from_columns(&[ps[0] - mean, ps[1] - mean, ps[2] - mean]);
-                let cov: Matrix3x2<f64> = xs * target.q.transpose();
-                let svd = cov.svd(true, true);
-                if let (Some(u), Some(vt)) = (svd.u, svd.v_t) {
-                    let candidate = u * vt;
-                    if candidate.iter().all(|c| c.is_finite()) {
-                        *r = candidate;
-                    }
-                }
-            }
-        }
-        // Global step.
-        let mut rhs = Mat::<f64>::zeros(n, 3);
-        for ((tri, target), r) in mesh.triangles.iter().zip(&targets).zip(&rotations) {
-            if target.weight == 0.0 {
-                continue;
-            }
-            let rq = r * target.q;
-            for (k, &v) in tri.iter().enumerate() {
-                for a in 0..3 {
-                    rhs[(v as usize, a)] += target.weight * rq[(a, k)];
-                }
-            }
-        }
-        for (v, &p) in pinned.iter().enumerate() {
-            if p {
-                for a in 0..3 {
-                    rhs[(v, a)] += pin_weight * mesh.positions[v][a];
-                }
-            }
-        }
-        llt.solve_in_place(rhs.as_mut());
-        last_move = 0.0f64;
-        for (v, p) in x.iter_mut().enumerate() {
-            let new = Vector3::new(rhs[(v, 0)], rhs[(v, 1)], rhs[(v, 2)]);
-            last_move = last_move.max((new - *p).norm());
-            *p = new;
-        }
-        if last_move <= options.tolerance * diagonal {
-            break;
-        }
-    }
-    let mut out = mesh.clone();
-    out.positions = x;
-    Ok(InverseGeometry {
-        mesh: out,
-        iterations,
-        last_move_mm: last_move,
-        fallback_frames,
-    })
 }
 
 /// The inverse geometry M̃ (paper §5.1): `mesh` with each triangle scaled by its

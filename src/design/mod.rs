@@ -39,7 +39,7 @@ pub struct Design {
     /// `[patterns]`: overrides merged over the pattern library (see `docs/patterns.md`).
     pub pattern_overrides: BTreeMap<String, PatternOverride>,
     pub tiling: TilingSettings,
-    /// `[compensation]`: iteration limits of the inverse geometry.
+    /// `[compensation]`: whether to build the inverse geometry, and its iteration limits.
     pub compensation: CompensateOptions,
     pub machine: MachineSettings,
 }
@@ -173,6 +173,7 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
     validate::source_on_surface(&toml_path, &garment, &file.knitting.source)?;
     validate::material(&toml_path, &garment, &file.material)?;
     validate::targets(&toml_path, &file.machine)?;
+    validate::compensation(&toml_path, &file.compensation)?;
     Ok(Design {
         name: file.name,
         dir,

@@ -8,6 +8,7 @@ use super::error::DesignError;
 use super::garment::invalid;
 use super::material::MaterialSpec;
 use super::{KnittingSettings, MachineSettings};
+use crate::compensate::{CompensateError, CompensateOptions};
 use crate::field::FieldSource;
 use crate::mesh::TriMesh;
 
@@ -139,6 +140,18 @@ pub(super) fn material(
         use miette::Diagnostic as _;
         let help = e.help().map(|h| h.to_string()).unwrap_or_default();
         invalid(path, "material", &e.to_string(), &help)
+    })
+}
+
+/// `[compensation]`: the limits live with the solver (`CompensateOptions::validate`).
+pub(super) fn compensation(path: &Path, options: &CompensateOptions) -> Result<(), DesignError> {
+    let help =
+        "remove the key to use its default, which suits garments of every size (docs/patterns.md)";
+    options.validate().map_err(|e| match e {
+        CompensateError::BadOption { key, problem } => {
+            invalid(path, &format!("compensation.{key}"), &problem, help)
+        }
+        other => invalid(path, "compensation", &other.to_string(), help),
     })
 }
 

@@ -69,4 +69,11 @@ pub enum FieldError {
         help("the surface is too bumpy for the chosen source; smooth the mesh, pick another source, or cut it into pieces by hand")
     )]
     TooManyCuts { cuts: usize, vertex: u32 },
+
+    #[error("the deformed copy has {vertices} vertices or other triangles than the garment's {expected} vertices")]
+    #[diagnostic(
+        code(knitd::field::deformed_mismatch),
+        help("a deformed copy (the inverse geometry M̃) must keep the garment's connectivity; this is a bug in knitd")
+    )]
+    DeformedMeshMismatch { vertices: usize, expected: usize },
 }

@@ -13,7 +13,7 @@ pub mod source;
 
 pub use error::FieldError;
 pub use frames::{triangle_frames, Frame};
-pub use prepare::{prepare_field, CutReport, PreparedField};
+pub use prepare::{prepare_deformed_field, prepare_field, CutReport, DeformedField, PreparedField};
 pub use source::{FieldSource, ResolvedSource};
 
 use crate::mesh::{Adjacency, TriMesh};

@@ -1,9 +1,9 @@
 //! Preparing the field for wale curves: compute F, and while closed isocurves remain, cut the
 //! surface from the extremum inside them to the boundary and compute again (paper §4.1).
 
-use super::isocurves::{closing_extrema, shortest_path_to_boundary};
+use super::isocurves::{closing_extrema, shortest_path_to_boundary, Extremum};
 use super::{distance_from, FieldError, FieldSource, ResolvedSource};
-use crate::mesh::{cut_along_path, Adjacency, TriMesh};
+use crate::mesh::{cut_along_path, Adjacency, CutMesh, TriMesh};
 
 /// At most this many cuts: each removes one extremum, so a garment needing more is noise.
 pub const MAX_CUTS: usize = 64;
@@ -86,34 +86,151 @@ pub fn prepare_field(
                 vertex: top.vertex,
             });
         }
-        let Some(path) = shortest_path_to_boundary(&current, &adjacency, &boundary, top.vertex)
-        else {
-            return Err(FieldError::TooManyCuts {
-                cuts: cuts.len(),
-                vertex: top.vertex,
-            });
-        };
-        let length_mm = path
-            .windows(2)
-            .map(|p| (current.positions[p[1] as usize] - current.positions[p[0] as usize]).norm())
-            .sum();
-        let cut = cut_along_path(&current, &adjacency, &path)?;
+        let (cut, report) = cut_open(&current, &adjacency, &boundary, top)?;
         origin = cut.origin.iter().map(|&o| origin[o as usize]).collect();
         current = cut.mesh;
         adjacency = Adjacency::new(&current)?;
-        tracing::debug!(
-            vertex = top.vertex,
-            value_mm = top.value,
-            length_mm,
-            "cut to open closed isocurves"
-        );
-        cuts.push(CutReport {
-            extremum: top.vertex,
-            value_mm: top.value,
-            escape_mm: top.escape,
+        cuts.push(report);
+    }
+}
+
+/// Cuts `mesh` from `extremum` along the shortest edge path to the boundary.
+fn cut_open(
+    mesh: &TriMesh,
+    adjacency: &Adjacency,
+    boundary: &[bool],
+    extremum: Extremum,
+) -> Result<(CutMesh, CutReport), FieldError> {
+    let Some(path) = shortest_path_to_boundary(mesh, adjacency, boundary, extremum.vertex) else {
+        return Err(FieldError::TooManyCuts {
+            cuts: 0,
+            vertex: extremum.vertex,
+        });
+    };
+    let length_mm = path
+        .windows(2)
+        .map(|p| (mesh.positions[p[1] as usize] - mesh.positions[p[0] as usize]).norm())
+        .sum();
+    let cut = cut_along_path(mesh, adjacency, &path)?;
+    tracing::debug!(
+        vertex = extremum.vertex,
+        value_mm = extremum.value,
+        length_mm,
+        "cut to open closed isocurves"
+    );
+    Ok((
+        cut,
+        CutReport {
+            extremum: extremum.vertex,
+            value_mm: extremum.value,
+            escape_mm: extremum.escape,
             path,
             length_mm,
+        },
+    ))
+}
+
+/// A deformed copy of a prepared garment (same connectivity, e.g. the inverse geometry M̃ of
+/// the compensation) with its own field, both cut further where that field needs it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeformedField {
+    /// The garment M with every cut, F recomputed on it when a cut was added.
+    pub prepared: PreparedField,
+    /// The deformed copy, cut like `prepared.mesh` (vertex v of one is vertex v of the other).
+    pub mesh: TriMesh,
+    /// The field on `mesh` from the same source (signed like `prepared.distance`).
+    pub distance: Vec<f64>,
+    /// The cuts added for this field (also appended to `prepared.cuts`); paths and lengths are
+    /// measured on the deformed copy.
+    pub recuts: Vec<CutReport>,
+}
+
+/// The field on `deformed`, a copy of `prepared.mesh` with moved vertices, from the source
+/// `prepared` was computed from (it carries over by connectivity). Where that field closes an
+/// isocurve at a wale level, both meshes are cut from its extremum along the shortest path on
+/// `deformed`, as [`prepare_field`] does on the garment: the cuts that open F's isocurves
+/// need not open those of the deformed field. Vertices keep the sign they had in F.
+pub fn prepare_deformed_field(
+    prepared: &PreparedField,
+    deformed: &TriMesh,
+    stitch_width_mm: f64,
+) -> Result<DeformedField, FieldError> {
+    if !(stitch_width_mm.is_finite() && stitch_width_mm > 0.0) {
+        return Err(FieldError::InvalidStitchWidth {
+            value: stitch_width_mm,
         });
+    }
+    if deformed.triangles != prepared.mesh.triangles
+        || deformed.vertex_count() != prepared.mesh.vertex_count()
+    {
+        return Err(FieldError::DeformedMeshMismatch {
+            vertices: deformed.vertex_count(),
+            expected: prepared.mesh.vertex_count(),
+        });
+    }
+    let mut garment = prepared.mesh.clone();
+    let mut current = deformed.clone();
+    let mut adjacency = Adjacency::new(&current)?;
+    let mut source = prepared.source.clone();
+    // Per vertex of `current`, the vertex of `prepared.mesh` it comes from (for the signs).
+    let mut from_prepared: Vec<u32> = (0..current.vertex_count() as u32).collect();
+    let mut origin = prepared.origin.clone();
+    let mut recuts = Vec::new();
+    loop {
+        let mut field = distance_from(&current, &adjacency, source.clone(), false)?;
+        if prepared.signed {
+            for (d, &p) in field.distance.iter_mut().zip(&from_prepared) {
+                if prepared.distance[p as usize] < 0.0 {
+                    *d = -*d;
+                }
+            }
+        }
+        let boundary = adjacency.boundary_vertices(current.vertex_count());
+        let extrema = closing_extrema(&adjacency, &field.distance, &boundary, stitch_width_mm);
+        let Some(top) = extrema.first().copied() else {
+            let mut prepared = prepared.clone();
+            if !recuts.is_empty() {
+                let f = distance_from(&garment, &adjacency, source.clone(), prepared.signed)?;
+                prepared.cuts.extend(recuts.iter().cloned());
+                prepared.mesh = garment;
+                prepared.distance = f.distance;
+                prepared.origin = origin;
+                prepared.source = source;
+            }
+            return Ok(DeformedField {
+                prepared,
+                mesh: current,
+                distance: field.distance,
+                recuts,
+            });
+        };
+        if prepared.cuts.len() + recuts.len() >= MAX_CUTS {
+            return Err(FieldError::TooManyCuts {
+                cuts: prepared.cuts.len() + recuts.len(),
+                vertex: top.vertex,
+            });
+        }
+        let (cut, report) = cut_open(&current, &adjacency, &boundary, top)?;
+        // The same slit on the garment: cutting depends on connectivity only, so the garment
+        // gets the same new vertices, at its own positions.
+        garment = TriMesh {
+            positions: cut
+                .origin
+                .iter()
+                .map(|&o| garment.positions[o as usize])
+                .collect(),
+            ..cut.mesh.clone()
+        };
+        origin = cut.origin.iter().map(|&o| origin[o as usize]).collect();
+        from_prepared = cut
+            .origin
+            .iter()
+            .map(|&o| from_prepared[o as usize])
+            .collect();
+        current = cut.mesh;
+        adjacency = Adjacency::new(&current)?;
+        source = source.remap(&cut.origin, &adjacency);
+        recuts.push(report);
     }
 }
 
@@ -196,6 +313,64 @@ mod tests {
         assert!(matches!(
             prepare_field(&mesh, &source, 0.0),
             Err(FieldError::InvalidStitchWidth { .. })
+        ));
+    }
+
+    /// A flat sheet needs no cut from a point on its edge; a copy with a steep cone raised in
+    /// it (a cone point of small angle is a local maximum of the distance) does.
+    #[test]
+    fn a_deformed_copy_is_cut_where_its_own_field_closes_isocurves() {
+        let sheet = Sheet {
+            width_mm: 100.0,
+            height_mm: 60.0,
+            edge_mm: 2.0,
+        }
+        .build()
+        .expect("valid");
+        let source = FieldSource::Point(Vector3::new(0.0, 30.0, 0.0));
+        let prepared = prepare_field(&sheet, &source, 3.0).expect("prepared");
+        assert!(prepared.cuts.is_empty());
+        let mut peaked = prepared.mesh.clone();
+        let tip = Vector3::new(60.0, 30.0, 0.0);
+        for p in &mut peaked.positions {
+            let d = ((p.x - tip.x).powi(2) + (p.y - tip.y).powi(2)).sqrt();
+            if d < 12.0 {
+                p.z = 40.0 * (1.0 - d / 12.0);
+            }
+        }
+        let own = prepare_field(&peaked, &source, 3.0).expect("its own cuts");
+        assert!(!own.cuts.is_empty(), "the cone closes no isocurve");
+
+        let deformed = prepare_deformed_field(&prepared, &peaked, 3.0).expect("recut");
+        assert!(!deformed.recuts.is_empty());
+        assert_eq!(closed_wales(&deformed.mesh, &deformed.distance, 3.0), 0);
+        // Both meshes got the same slits; the garment keeps its own (flat) positions and its
+        // field is computed again on the cut garment.
+        let garment = &deformed.prepared;
+        assert_eq!(garment.mesh.triangles, deformed.mesh.triangles);
+        assert_eq!(garment.cuts.len(), deformed.recuts.len());
+        assert_eq!(garment.origin.len(), garment.mesh.vertex_count());
+        for (v, &o) in garment.origin.iter().enumerate() {
+            assert_eq!(garment.mesh.positions[v], sheet.positions[o as usize]);
+            let (a, b) = (deformed.mesh.positions[v], peaked.positions[o as usize]);
+            assert_eq!(a, b);
+        }
+        assert_eq!(garment.distance.len(), garment.mesh.vertex_count());
+        assert!(check_topology(&deformed.mesh).expect("clean").is_disk());
+        // Deterministic, and nothing to do for the undeformed copy.
+        assert_eq!(
+            prepare_deformed_field(&prepared, &peaked, 3.0).expect("recut"),
+            deformed
+        );
+        let same = prepare_deformed_field(&prepared, &prepared.mesh, 3.0).expect("same");
+        assert!(same.recuts.is_empty());
+        assert_eq!(same.prepared, prepared);
+        // A copy with other faces is refused.
+        let mut other = peaked.clone();
+        other.triangles.swap(0, 1);
+        assert!(matches!(
+            prepare_deformed_field(&prepared, &other, 3.0),
+            Err(FieldError::DeformedMeshMismatch { .. })
         ));
     }
 }

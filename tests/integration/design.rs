@@ -281,3 +281,52 @@ knitd_test!(plan_reports_a_bad_design_in_one_sentence_and_fails, |dir| {
     assert!(stderr.contains("help"), "{stderr}");
     assert!(!dir.join("plan").join("knitting_map.json").exists());
 });
+
+knitd_test!(
+    absurd_compensation_options_are_refused_naming_the_key,
+    |dir| {
+        let base = design_toml("mesh = \"garment.obj\"", KNITTING, "boundary = true");
+        for (table, key) in [
+            (
+                "max_iterations = 9223372036854775807\ntolerance = -1",
+                "compensation.max_iterations",
+            ),
+            ("max_iterations = 0", "compensation.max_iterations"),
+            ("tolerance = -1", "compensation.tolerance"),
+            ("tolerance = nan", "compensation.tolerance"),
+            ("tolerance = inf", "compensation.tolerance"),
+            ("tolerance = 0.5", "compensation.tolerance"),
+            ("tolerance = 0.0", "compensation.tolerance"),
+        ] {
+            write_bundle(
+                dir,
+                &format!("{base}[compensation]\n{table}\n"),
+                Some(SHEET_OBJ),
+            );
+            let err = load_err(dir);
+            let text = err.to_string();
+            assert!(
+                matches!(&err, DesignError::InvalidValue { key: k, .. } if k == key),
+                "{table}: {text}"
+            );
+            assert!(text.contains(key) && text.contains("design.toml"), "{text}");
+            assert_eq!(text.lines().count(), 1, "one sentence: {text}");
+        }
+        // In range, and the table may be left out or partly given.
+        for table in [
+            "",
+            "[compensation]\nenabled = false\n",
+            "[compensation]\nmax_iterations = 200\ntolerance = 1e-8\n",
+        ] {
+            write_bundle(dir, &format!("{base}{table}"), Some(SHEET_OBJ));
+            let d = design::load(dir).unwrap_or_else(|e| panic!("{table}: {e}"));
+            assert!(d.compensation.validate().is_ok());
+        }
+        write_bundle(
+            dir,
+            &format!("{base}[compensation]\nmax_iteration = 5\n"),
+            Some(SHEET_OBJ),
+        );
+        assert!(matches!(load_err(dir), DesignError::Toml { .. }));
+    }
+);

@@ -138,3 +138,138 @@ knitd_test!(seams_are_drawn_only_when_asked, |dir| {
     assert!(black_pixels(&dir.join("with/knitting_map.png")) > edges);
     assert_eq!(black_pixels(&dir.join("without/knitting_map.png")), 0);
 });
+
+/// A binary PLY as `format_ply_with_distance` writes it: positions, distances, faces.
+struct Ply {
+    positions: Vec<[f32; 3]>,
+    distance: Vec<f32>,
+    faces: Vec<[i32; 3]>,
+}
+
+fn read_ply(path: &Path) -> Ply {
+    let bytes = fs::read(path).unwrap();
+    let end = b"end_header\n";
+    let body = bytes.windows(end.len()).position(|w| w == end).unwrap() + end.len();
+    let header = String::from_utf8_lossy(&bytes[..body]).to_string();
+    let count = |element: &str| -> usize {
+        let line = header
+            .lines()
+            .find(|l| l.starts_with(&format!("element {element} ")))
+            .unwrap();
+        line.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    let (nv, nf) = (count("vertex"), count("face"));
+    let f32_at = |o: usize| f32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
+    let i32_at = |o: usize| i32::from_le_bytes(bytes[o..o + 4].try_into().unwrap());
+    let mut ply = Ply {
+        positions: Vec::new(),
+        distance: Vec::new(),
+        faces: Vec::new(),
+    };
+    for v in 0..nv {
+        let o = body + 16 * v;
+        ply.positions
+            .push([f32_at(o), f32_at(o + 4), f32_at(o + 8)]);
+        ply.distance.push(f32_at(o + 12));
+    }
+    let faces = body + 16 * nv;
+    for f in 0..nf {
+        let o = faces + 13 * f;
+        assert_eq!(bytes[o], 3);
+        ply.faces
+            .push([i32_at(o + 1), i32_at(o + 5), i32_at(o + 9)]);
+    }
+    assert_eq!(faces + 13 * nf, bytes.len());
+    ply
+}
+
+knitd_test!(
+    field_ply_is_the_cut_garment_and_field_compensated_ply_the_inverse_geometry,
+    |dir| {
+        let bundle = repo_root().join("examples/default");
+        plan("default", dir);
+        let field = read_ply(&dir.join("field.ply"));
+        let tilde = read_ply(&dir.join("field_compensated.ply"));
+
+        // The same run in the library, for the meshes and fields the files must hold.
+        let design = knitd::design::load(&bundle).unwrap();
+        let config = knitd::pipeline::PlanConfig::bundled().unwrap();
+        let planned =
+            knitd::pipeline::plan(&design, &config, &knitd::progress::NoProgress).unwrap();
+        let surface = &planned.surface;
+        let as_f32 = |p: &nalgebra::Vector3<f64>| [p.x as f32, p.y as f32, p.z as f32];
+        let m = &surface.field.mesh;
+        assert_eq!(
+            field.positions,
+            m.positions.iter().map(as_f32).collect::<Vec<_>>()
+        );
+        let f: Vec<f32> = surface.field.distance.iter().map(|&d| d as f32).collect();
+        assert_eq!(field.distance, f);
+        let mt = &surface.mesh_tilde;
+        assert_eq!(
+            tilde.positions,
+            mt.positions.iter().map(as_f32).collect::<Vec<_>>()
+        );
+        let ft: Vec<f32> = surface.distance_tilde.iter().map(|&d| d as f32).collect();
+        assert_eq!(tilde.distance, ft);
+
+        // field.ply is M: the garment's own points (copies along the cuts), with F from the source;
+        // field_compensated.ply is M̃: the same faces in the same order, moved vertices, its own F̃.
+        let faces: Vec<[i32; 3]> = m.triangles.iter().map(|t| t.map(|v| v as i32)).collect();
+        assert_eq!(field.faces, faces);
+        assert_eq!(tilde.faces, faces);
+        for (v, &o) in surface.field.origin.iter().enumerate() {
+            assert_eq!(
+                field.positions[v],
+                as_f32(&design.garment.positions[o as usize])
+            );
+        }
+        let moved = field
+            .positions
+            .iter()
+            .zip(&tilde.positions)
+            .map(|(a, b)| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f32>().sqrt())
+            .fold(0.0f32, f32::max);
+        assert!(
+            moved > 0.5,
+            "M̃ is M: the soft crown was not compensated ({moved} mm)"
+        );
+        assert_ne!(field.distance, tilde.distance);
+        let report = report_without_timings(dir);
+        assert_eq!(report["compensation"]["enabled"], true);
+        assert!(report["compensation"]["iterations"].as_u64().unwrap() >= 1);
+        assert!(report["compensation"]["residual_mm"]
+            .as_f64()
+            .unwrap()
+            .is_finite());
+
+        // Both files are documented.
+        let readme = fs::read_to_string(repo_root().join("README.md")).unwrap();
+        assert!(
+            readme.contains("| `field.ply` |") && readme.contains("| `field_compensated.ply` |")
+        );
+    }
+);
+
+knitd_test!(
+    without_compensation_field_compensated_ply_repeats_field_ply,
+    |dir| {
+        let toml = fs::read_to_string(repo_root().join("examples/default/design.toml")).unwrap();
+        let bundle = dir.join("bundle");
+        fs::create_dir(&bundle).unwrap();
+        fs::write(
+            bundle.join("design.toml"),
+            format!("{toml}\n[compensation]\nenabled = false\n"),
+        )
+        .unwrap();
+        plan_design(&bundle, &dir.join("plan"));
+        let plan = dir.join("plan");
+        assert_eq!(
+            fs::read(plan.join("field.ply")).unwrap(),
+            fs::read(plan.join("field_compensated.ply")).unwrap()
+        );
+        let report = report_without_timings(&plan);
+        assert_eq!(report["compensation"]["enabled"], false);
+        assert_eq!(report["compensation"]["iterations"], 0);
+    }
+);
