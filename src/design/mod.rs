@@ -18,14 +18,13 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub use error::DesignError;
-pub use options::{Placement, SeamMode};
+pub use options::{BadOption, CompensateOptions, Placement, SeamMode};
 pub use paths::{read_design_file, resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
 pub use source::FieldSource;
 
 /// Largest `design.toml` (a real one is a few kilobytes).
 pub const MAX_DESIGN_TOML_BYTES: u64 = 1024 * 1024;
 
-use crate::compensate::CompensateOptions;
 use crate::material::PatternOverride;
 use crate::mesh::seam::Seam;
 use crate::mesh::TriMesh;
@@ -58,7 +57,7 @@ pub struct Design {
     /// `[patterns]`: overrides merged over the pattern library (see `docs/patterns.md`).
     pub pattern_overrides: BTreeMap<String, PatternOverride>,
     pub tiling: TilingSettings,
-    /// `[compensation]`: iteration limits of the inverse geometry.
+    /// `[compensation]`: whether to build the inverse geometry, and its iteration limits.
     pub compensation: CompensateOptions,
     pub machine: MachineSettings,
 }
@@ -199,6 +198,7 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
     validate::source_on_surface(&toml_path, &garment, &file.knitting.source)?;
     validate::material(&toml_path, &garment, &file.material)?;
     validate::targets(&toml_path, &file.machine)?;
+    validate::compensation(&toml_path, &file.compensation)?;
     let elastic = file
         .elastic
         .as_ref()
