@@ -13,6 +13,7 @@ pub mod config;
 pub mod console;
 pub mod error;
 pub mod fsutil;
+pub mod http;
 pub mod inbox;
 pub mod knitting;
 pub mod planning;
@@ -20,6 +21,7 @@ pub mod service;
 pub mod spool;
 pub mod store;
 pub mod systemd;
+pub mod worker;
 
 pub use config::Config;
 pub use error::DaemonError;
