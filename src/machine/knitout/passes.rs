@@ -56,7 +56,8 @@ impl PassSettings {
                 let back = |n: &Needle| matches!(n.bed, Bed::Back | Bed::BackSliders);
                 let has_back = ops.iter().any(|o| back(&o.1));
                 let has_front = ops.iter().any(|o| !back(&o.1));
-                !self.hook_active && !(has_front && has_back)
+                // Off while a yarn is on the hook and on passes that knit both beds.
+                !(self.hook_active || has_front && has_back)
             }
         }
     }
