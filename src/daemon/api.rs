@@ -113,6 +113,7 @@ impl From<DaemonError> for ApiError {
             | DaemonError::NoPlanFile { .. } => StatusCode::NOT_FOUND,
             DaemonError::WrongState { .. }
             | DaemonError::MachineBusy { .. }
+            | DaemonError::PlannedForOther { .. }
             | DaemonError::NotRunning { .. } => StatusCode::CONFLICT,
             _ => StatusCode::INTERNAL_SERVER_ERROR,
         };

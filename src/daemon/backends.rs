@@ -15,7 +15,9 @@ use crate::machine::brother::session::{run_job, KnitJob, KnitOutcome, Timeouts};
 use crate::machine::brother::stream_file::read_needle_stream;
 use crate::machine::brother::{run_assist, DriverError};
 use crate::machine::control::{KnitEvent, LinkState, OperatorCommand};
+use crate::machine::profile::MachineKind;
 use crate::mock::{MockConfig, MockMachine};
+use crate::pipeline::PlanConfig;
 use crate::progress::Progress;
 
 use super::config::{Config, PlanningConfig};
@@ -39,12 +41,46 @@ pub const MOCK_CARRIAGE_TIMEOUT: Duration = Duration::from_secs(10);
 /// The backends of this build: planning in `knitd plan-worker` children of this executable
 /// with the configured limits and site configuration, knitting on Brother machines.
 pub fn builtin(config: &Config) -> Result<Backends, DaemonError> {
+    check_site_config(config)?;
     let exe =
         std::env::current_exe().map_err(|e| DaemonError::io("find", "the knitd executable", e))?;
     Ok(Backends {
         planner: Arc::new(child_planner(exe, &config.planning)),
         knitter: Arc::new(BrotherKnitter),
     })
+}
+
+/// Reads the site's pattern library and machine catalogue once at start, so that a broken file
+/// stops the service with its reason instead of failing every design, and checks that every
+/// `[[machine]] profile` is a Brother profile of that catalogue (one truth for a machine's
+/// identity: the plan's stream names the profile, the session refuses another one).
+pub fn check_site_config(config: &Config) -> Result<PlanConfig, DaemonError> {
+    let site = PlanConfig::load(
+        config.planning.patterns.as_deref(),
+        config.planning.machines.as_deref(),
+    )
+    .map_err(|e| DaemonError::ConfigInvalid {
+        path: PathBuf::from("[planning] patterns/machines"),
+        message: e.to_string(),
+    })?;
+    for machine in &config.machines {
+        let bad = |problem: String| DaemonError::BadMachineProfile {
+            machine: machine.name.clone(),
+            profile: machine.profile.clone(),
+            problem,
+        };
+        let entry = site
+            .machines
+            .entry(&machine.profile)
+            .map_err(|_| bad("which is not in the machine catalogue".to_string()))?;
+        if entry.profile.kind != MachineKind::BrotherSingleBed {
+            return Err(bad(
+                "a V-bed: the service drives Brother single-bed machines (V-beds get DAT files on the share)"
+                    .to_string(),
+            ));
+        }
+    }
+    Ok(site)
 }
 
 /// The child-process planner for a `[planning]` section, running `exe` (the knitd binary).
@@ -102,6 +138,19 @@ impl Knitter for BrotherKnitter {
                 ));
             }
             let stream = read_needle_stream(&needles).map_err(|e| e.to_string())?;
+            if !stream
+                .header
+                .machine
+                .eq_ignore_ascii_case(&request.machine.profile)
+            {
+                return Err(DaemonError::PlannedForOther {
+                    job: request.job_id.clone(),
+                    planned: stream.header.machine.clone(),
+                    machine: request.machine.name.clone(),
+                    profile: request.machine.profile.clone(),
+                }
+                .to_string());
+            }
             if request.machine.port == ASSIST_PORT {
                 let _ = events.send(KnitEvent::Link {
                     state: LinkState::WaitingForOperator,

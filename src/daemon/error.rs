@@ -94,6 +94,29 @@ pub enum DaemonError {
         expected: &'static str,
     },
 
+    #[error("machine {machine} is configured as profile `{profile}`, {problem}")]
+    #[diagnostic(
+        code(knitd::daemon::machine_profile),
+        help("set [[machine]] profile to a Brother profile of the machine catalogue ([planning] machines, or the bundled config/machines.toml: kh868, kh930, …)")
+    )]
+    BadMachineProfile {
+        machine: String,
+        profile: String,
+        problem: String,
+    },
+
+    #[error("job {job} was planned for `{planned}`, but machine {machine} is a `{profile}`")]
+    #[diagnostic(
+        code(knitd::daemon::planned_for_other),
+        help("knit it on a machine of that profile, or re-plan the design with [machine] targets = [\"{profile}\"]")
+    )]
+    PlannedForOther {
+        job: String,
+        planned: String,
+        machine: String,
+        profile: String,
+    },
+
     #[error("machine {name} is busy with job {job}")]
     #[diagnostic(
         code(knitd::daemon::machine_busy),

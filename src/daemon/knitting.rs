@@ -6,7 +6,7 @@
 //! dropping the session (SIGTERM, cancel) releases it.
 
 use std::collections::HashMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use futures::future::BoxFuture;
@@ -313,12 +313,23 @@ impl MachineHub {
                 expected: "planned, interrupted, cancelled or done",
             });
         }
+        let planned = planned_machine(&job.out_dir);
         let mut slots = self.slots();
         let slot = slots
             .get_mut(machine)
             .ok_or_else(|| DaemonError::NoSuchMachine {
                 name: machine.to_string(),
             })?;
+        if let Some(planned) = planned {
+            if !planned.eq_ignore_ascii_case(&slot.config.profile) {
+                return Err(DaemonError::PlannedForOther {
+                    job: job_id.to_string(),
+                    planned,
+                    machine: machine.to_string(),
+                    profile: slot.config.profile.clone(),
+                });
+            }
+        }
         if let Some(other) = &slot.job {
             return Err(DaemonError::MachineBusy {
                 name: machine.to_string(),
@@ -566,6 +577,21 @@ impl MachineHub {
             }
         }
     }
+}
+
+/// The machine profile a plan's needle stream was made for (the `machine` of the header line of
+/// `needles.jsonl`), or `None` when the plan has no readable stream (the knitter reports that).
+fn planned_machine(plan_dir: &Path) -> Option<String> {
+    use std::io::{BufRead, Read};
+    let file = std::fs::File::open(plan_dir.join("needles.jsonl")).ok()?;
+    let mut header = String::new();
+    // The header is one short line; a file without a newline in its first 4 KiB has none.
+    std::io::BufReader::new(file.take(4096))
+        .read_line(&mut header)
+        .ok()?;
+    serde_json::from_str::<crate::machine::stream::StreamHeader>(&header)
+        .ok()
+        .map(|h| h.machine)
 }
 
 #[cfg(test)]

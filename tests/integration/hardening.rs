@@ -698,3 +698,79 @@ knitd_test!(planning_progress_crosses_the_process_boundary, |dir| {
         );
     }
 });
+
+// One truth: a machine's identity is its profile in the catalogue.
+knitd_test!(one_truth_machine_profiles_are_checked_at_start, |dir| {
+    let mut c = config(dir, false);
+    c.machines[0].profile = "kh999".into();
+    let err = knitd::daemon::backends::check_site_config(&c).unwrap_err();
+    assert!(
+        err.to_string().contains("kh999")
+            && err.to_string().contains("not in the machine catalogue"),
+        "{err}"
+    );
+    c.machines[0].profile = "shima-svr093".into();
+    let err = knitd::daemon::backends::check_site_config(&c).unwrap_err();
+    assert!(err.to_string().contains("V-bed"), "{err}");
+    c.machines[0].profile = "kh930".into();
+    knitd::daemon::backends::check_site_config(&c).expect("kh930 is a Brother profile");
+    // A site catalogue that does not parse stops the service at start, with its reason.
+    let broken = dir.join("machines.toml");
+    fs::write(&broken, "[[machine]]\nname = 3\n").unwrap();
+    c.planning.machines = Some(broken);
+    let err = knitd::daemon::backends::check_site_config(&c).unwrap_err();
+    assert!(err.to_string().contains("machines.toml"), "{err}");
+});
+
+/// Plans every design as a needle stream for the profile named in its `design.toml`.
+struct StreamPlanner;
+
+impl Planner for StreamPlanner {
+    fn plan(
+        &self,
+        design: &Path,
+        out: &Path,
+        _progress: &dyn Progress,
+    ) -> Result<PlanOutcome, PlanFailure> {
+        let toml = fs::read_to_string(design.join("design.toml")).unwrap();
+        let profile = toml.trim().trim_start_matches("profile: ");
+        let header = format!(
+            "{{\"format\":\"knitd/needle-stream@1\",\"machine\":\"{profile}\",\
+             \"needle_count\":200,\"wale0_needle\":90}}\n"
+        );
+        fs::write(out.join("needles.jsonl"), header).unwrap();
+        Ok(PlanOutcome {
+            outputs: vec![out.join("needles.jsonl")],
+            dat: None,
+        })
+    }
+}
+
+knitd_test!(one_truth_a_stream_for_another_profile_is_refused, |dir| {
+    let d = Daemon::start(
+        config(dir, false),
+        backends(
+            Arc::new(StreamPlanner),
+            FakeKnitter {
+                passes: 2,
+                stepped: false,
+            },
+        ),
+    );
+    drop_design(&dir.join("inbox"), "for930", "profile: kh930\n");
+    let job = d.wait_for("planned", |j| {
+        j.name == "for930" && j.state == JobState::Planned
+    });
+    let body = serde_json::json!({"machine": "m1", "auto_confirm": false});
+    let err = d
+        .post::<serde_json::Value>(&format!("/v1/jobs/{}/knit", job.id), &body)
+        .unwrap_err();
+    let text = err.to_string();
+    assert!(text.contains("409") || text.contains("Conflict"), "{text}");
+    assert!(text.contains("kh930") && text.contains("kh868"), "{text}");
+    // The job is untouched: still planned, on no machine.
+    let after = d.wait_for("still planned", |j| j.id == job.id);
+    assert_eq!(after.state, JobState::Planned);
+    assert_eq!(after.machine, None);
+    d.stop();
+});
