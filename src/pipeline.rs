@@ -282,8 +282,13 @@ pub fn plan_surface(
     // Cutting only duplicates vertices: triangle t of the cut mesh is triangle t of the garment,
     // so the per-triangle levels apply to it as they are.
     let inverse = clock.run("compensation", || {
-        progress.stage("compensation", 1);
-        inverse_geometry(&prepared, triangle_levels, library, &params.compensate)
+        inverse_geometry(
+            &prepared,
+            triangle_levels,
+            library,
+            &params.compensate,
+            progress,
+        )
     })?;
     let (prepared, compensated) = clock.run("field-compensated", || {
         progress.stage("field-compensated", 1);
@@ -303,10 +308,16 @@ pub fn plan_surface(
     map.check_invariants(Some(&stitch_mesh))
         .map_err(PlanError::Invariant)?;
     let (stitch_levels, tiling, float_breaks, floats) = clock.run("tiling", || {
-        progress.stage("tiling", 1);
         let levels =
             compensate::carry_levels(&compensated.mesh, triangle_levels, &map, &stitch_mesh)?;
-        let tiling = tiling::tile(&mut map, &stitch_mesh, &levels, library, &params.tiling)?;
+        let tiling = tiling::tile(
+            &mut map,
+            &stitch_mesh,
+            &levels,
+            library,
+            &params.tiling,
+            progress,
+        )?;
         let breaks = if params.break_long_floats {
             floats::break_long_floats(&mut map, params.max_float)
         } else {
@@ -364,6 +375,7 @@ fn inverse_geometry(
     triangle_levels: &[u8],
     library: &PatternLibrary,
     options: &CompensateOptions,
+    progress: &dyn Progress,
 ) -> Result<Inverse, PlanError> {
     let frames = field::triangle_frames(&prepared.mesh, &prepared.distance);
     let scales = compensate::scales_from_levels(triangle_levels, library)?;
@@ -377,8 +389,10 @@ fn inverse_geometry(
             &frames,
             &scales,
             options,
+            progress,
         )?)
     } else {
+        progress.stage("compensation", 1);
         None
     };
     Ok(Inverse {

@@ -11,6 +11,7 @@ use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::mesh::shapes::Hemisphere;
 
 use crate::material::PatternLibrary;
+use crate::progress::NoProgress;
 use crate::tiling::synthetic::{dome_heights, triple_peak_heights, SyntheticSheet};
 use crate::tiling::{floats, tile, SeamMode, TilingOptions};
 
@@ -170,8 +171,15 @@ fn bench_compensation(args: &Args, lib: &PatternLibrary) -> miette::Result<()> {
         })
         .collect();
     let scales = scales_from_levels(&levels, lib)?;
-    let (solved, wall, cpu) =
-        timed(|| solve_inverse_geometry(&mesh, &frames, &scales, &CompensateOptions::default()));
+    let (solved, wall, cpu) = timed(|| {
+        solve_inverse_geometry(
+            &mesh,
+            &frames,
+            &scales,
+            &CompensateOptions::default(),
+            &NoProgress,
+        )
+    });
     let solved = solved?;
     println!(
         "compensation: {} triangles, {} vertices: {wall:.3} s (cpu {}), {} iterations, residual {:.2e} mm",
@@ -198,7 +206,8 @@ fn bench_tiling(
             seams: mode,
             collect_seam_edges: false,
         };
-        let (report, wall, cpu) = timed(|| tile(&mut map, mesh, levels, lib, &options));
+        let (report, wall, cpu) =
+            timed(|| tile(&mut map, mesh, levels, lib, &options, &NoProgress));
         let report = report?;
         println!(
             "  tile ({mode:?}): {wall:.3} s (cpu {}), {:.0} stitches/s; seam MST {} edges / {:.0} mm, BFS {} edges / {:.0} mm; {} regions",

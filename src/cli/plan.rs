@@ -94,15 +94,17 @@ impl Drop for TerminalProgress {
 
 impl Progress for TerminalProgress {
     fn stage(&self, name: &str, total: u64) {
-        self.bar.set_prefix(name.to_string());
+        // Position and length first, the name last: every redraw shows the new stage whole,
+        // never its name over the last stage's count.
+        self.bar.set_position(0);
+        self.bar.set_length(total.max(1));
         self.bar.set_style(if total > 1 {
             Self::bar_style()
         } else {
             Self::spinner_style()
         });
-        self.bar.set_length(total.max(1));
-        self.bar.set_position(0);
         self.bar.reset_elapsed();
+        self.bar.set_prefix(name.to_string());
     }
 
     fn advance(&self, done: u64) {
@@ -114,6 +116,10 @@ impl Progress for TerminalProgress {
     }
 
     fn finish_stage(&self, name: &str, seconds: f64) {
+        // A stage may finish before its estimate (compensation converging early): it is done.
+        if let Some(total) = self.bar.length() {
+            self.bar.set_position(total);
+        }
         tracing::info!(stage = name, seconds, "stage finished");
     }
 }

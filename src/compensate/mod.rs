@@ -35,6 +35,7 @@ use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::material::LEVELS;
 use crate::material::{PatternError, PatternLibrary};
 use crate::mesh::TriMesh;
+use crate::progress::NoProgress;
 
 use locate::TriangleLocator;
 use solve::check_inputs;
@@ -208,7 +209,7 @@ pub fn inverse_geometry<F: CourseDirection>(
     per_triangle_scale: &[(f64, f64)],
     options: &CompensateOptions,
 ) -> Result<TriMesh, CompensateError> {
-    solve_inverse_geometry(mesh, frames, per_triangle_scale, options).map(|r| r.mesh)
+    solve_inverse_geometry(mesh, frames, per_triangle_scale, options, &NoProgress).map(|r| r.mesh)
 }
 
 /// Each stitch's material level, read from the triangle of M̃ nearest to the stitch centroid.
@@ -410,8 +411,14 @@ mod tests {
             })
             .collect();
         let scales = vec![(1.0 / 0.8, 1.0); mesh.triangle_count()];
-        let res =
-            solve_inverse_geometry(&mesh, &frames, &scales, &CompensateOptions::default()).unwrap();
+        let res = solve_inverse_geometry(
+            &mesh,
+            &frames,
+            &scales,
+            &CompensateOptions::default(),
+            &NoProgress,
+        )
+        .unwrap();
         let s_w = 1.25;
         for j in [0, ny / 2, ny] {
             let row = |m: &TriMesh| polyline_length(m, (0..=nx).map(|i| j * (nx + 1) + i));

@@ -24,6 +24,7 @@ use super::anderson::Anderson;
 use super::parallel::{self, for_each_chunk, run_jobs};
 use super::{CompensateError, CompensateOptions, CourseDirection, InverseGeometry};
 use crate::mesh::TriMesh;
+use crate::progress::Progress;
 
 /// Iterates Anderson acceleration extrapolates from (Peng et al. use 5–6).
 const ANDERSON_WINDOW: usize = 5;
@@ -414,6 +415,7 @@ pub fn solve_inverse_geometry<F: CourseDirection>(
     frames: &[F],
     per_triangle_scale: &[(f64, f64)],
     options: &CompensateOptions,
+    progress: &dyn Progress,
 ) -> Result<InverseGeometry, CompensateError> {
     check_inputs(mesh, frames, per_triangle_scale)?;
     options.validate().map_err(|e| CompensateError::BadOption {
@@ -441,8 +443,11 @@ pub fn solve_inverse_geometry<F: CourseDirection>(
     let mut iterations = 0;
     let mut residual = f64::INFINITY;
     let mut rejected = 0;
+    // The bar runs to `max_iterations`; a solve that converges earlier ends the stage there.
+    progress.stage("compensation", options.max_iterations as u64);
     while iterations < options.max_iterations {
         iterations += 1;
+        progress.advance(iterations as u64);
         system.global(&rq, &mut g);
         residual = max_move(&g, &x);
         if residual <= tolerance_mm || iterations == options.max_iterations {

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::knitmap::{KnittingMap, StitchMesh, Yarn};
 use crate::material::{PatternError, PatternLibrary};
+use crate::progress::Progress;
 
 pub use flood::SeamLength;
 
@@ -157,8 +158,12 @@ pub fn tile(
     stitch_levels: &[u8],
     lib: &PatternLibrary,
     options: &TilingOptions,
+    progress: &dyn Progress,
 ) -> Result<TilingReport, TilingError> {
     let n = map.stitches.len();
+    // Stitches tiled so far, region by region.
+    progress.stage("tiling", n as u64);
+    let mut tiled = 0u64;
     if stitch_levels.len() != n {
         return Err(TilingError::LevelCount {
             expected: n,
@@ -271,6 +276,8 @@ pub fn tile(
             seam_bfs,
         });
         region_patterns.push(pattern);
+        tiled += faces.len() as u64;
+        progress.advance(tiled);
     }
 
     let chosen = match options.seams {
@@ -321,6 +328,7 @@ pub fn tile(
 mod tests {
     use super::synthetic::{dome_heights, triple_peak_heights, SyntheticSheet};
     use super::*;
+    use crate::progress::NoProgress;
 
     fn lib() -> PatternLibrary {
         PatternLibrary::bundled().unwrap()
@@ -337,6 +345,7 @@ mod tests {
                 seams,
                 collect_seam_edges: true,
             },
+            &NoProgress,
         )
         .unwrap();
         (map, report)
@@ -530,7 +539,15 @@ mod tests {
         let n = sheet.map.stitches.len();
         let mut map = sheet.map.clone();
         let opts = TilingOptions::default();
-        let err = tile(&mut map, &sheet.mesh, &vec![0; n - 1], &lib(), &opts).unwrap_err();
+        let err = tile(
+            &mut map,
+            &sheet.mesh,
+            &vec![0; n - 1],
+            &lib(),
+            &opts,
+            &NoProgress,
+        )
+        .unwrap_err();
         assert!(matches!(err, TilingError::LevelCount { .. }));
         let one = PatternLibrary {
             source_name: "one".into(),
@@ -538,7 +555,7 @@ mod tests {
         };
         let mut levels = vec![0u8; n];
         levels[3] = 2;
-        let err = tile(&mut map, &sheet.mesh, &levels, &one, &opts).unwrap_err();
+        let err = tile(&mut map, &sheet.mesh, &levels, &one, &opts, &NoProgress).unwrap_err();
         assert!(
             matches!(
                 err,
@@ -547,7 +564,15 @@ mod tests {
             "{err}"
         );
         map.stitches[5].vertices[1] = 10_000;
-        let err = tile(&mut map, &sheet.mesh, &vec![0; n], &lib(), &opts).unwrap_err();
+        let err = tile(
+            &mut map,
+            &sheet.mesh,
+            &vec![0; n],
+            &lib(),
+            &opts,
+            &NoProgress,
+        )
+        .unwrap_err();
         assert!(matches!(
             err,
             TilingError::VertexOutOfRange {
@@ -557,7 +582,15 @@ mod tests {
             }
         ));
         map.stitches[5].vertices.truncate(2);
-        let err = tile(&mut map, &sheet.mesh, &vec![0; n], &lib(), &opts).unwrap_err();
+        let err = tile(
+            &mut map,
+            &sheet.mesh,
+            &vec![0; n],
+            &lib(),
+            &opts,
+            &NoProgress,
+        )
+        .unwrap_err();
         assert!(matches!(
             err,
             TilingError::DegenerateStitch { stitch: 5, .. }
