@@ -269,6 +269,46 @@ fn id_to_name(id: &str) -> String {
 mod tests {
     use super::*;
 
+    /// A log sink the tests read back.
+    #[derive(Clone, Default)]
+    struct Captured(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+    impl std::io::Write for Captured {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn one_bad_name_is_warned_about_once() {
+        use std::os::unix::ffi::OsStrExt;
+        let tmp = tempfile::tempdir().unwrap();
+        fs::create_dir(tmp.path().join(std::ffi::OsStr::from_bytes(b"bad\xffname"))).unwrap();
+        let log = Captured::default();
+        let sink = log.clone();
+        let subscriber = tracing_subscriber::fmt()
+            .with_writer(move || sink.clone())
+            .with_ansi(false)
+            .finish();
+        let mut inbox = Inbox::new(tmp.path(), Duration::from_secs(5));
+        let t0 = Instant::now();
+        tracing::subscriber::with_default(subscriber, || {
+            for i in 0..50 {
+                assert!(inbox
+                    .scan(t0 + Duration::from_millis(i))
+                    .unwrap()
+                    .is_empty());
+            }
+        });
+        let text = String::from_utf8_lossy(&log.0.lock().unwrap()).to_string();
+        assert_eq!(text.matches("non-UTF-8 name").count(), 1, "{text}");
+        assert!(text.contains("bad"), "the warning names the entry: {text}");
+    }
+
     fn write_design(inbox: &Path, name: &str) -> PathBuf {
         let dir = inbox.join(name);
         fs::create_dir_all(&dir).unwrap();
