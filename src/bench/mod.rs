@@ -8,4 +8,5 @@
 
 pub mod pipeline;
 pub mod serial;
+pub mod simulate;
 pub mod tiling;

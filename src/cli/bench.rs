@@ -17,6 +17,9 @@ pub enum Case {
     Tiling(crate::bench::tiling::Args),
     /// Host response time (reqLine → cnfLine) over a pseudo-terminal against the mock machine.
     Serial(crate::bench::serial::Args),
+    /// One cloth-simulation cycle at the paper's leggings scale (~16k triangles, 72 poses) and
+    /// at ~3k triangles: seconds, Newton iterations, linear solves.
+    Simulate(crate::bench::simulate::Args),
 }
 
 pub fn run(args: Args) -> miette::Result<()> {
@@ -24,5 +27,6 @@ pub fn run(args: Args) -> miette::Result<()> {
         Case::Pipeline(a) => crate::bench::pipeline::run(a),
         Case::Tiling(a) => crate::bench::tiling::run(a),
         Case::Serial(a) => crate::bench::serial::run(a),
+        Case::Simulate(a) => crate::bench::simulate::run(a),
     }
 }

@@ -8,9 +8,6 @@
 //! dihedral bending, lumped mass, penalty contact with the moving body surface and lagged Coulomb
 //! friction, integrated by implicit Euler with a projected Newton solver on a sparse SPD system.
 //!
-//! Interface commit: the types and the signature are final in shape; [`simulate`] answers
-//! [`SimError::NotYetImplemented`] until the physics lands.
-//!
 //! A pure stage: data in, data out. No files, no clock, no randomness, no threads: the same
 //! inputs give the same bits.
 //!
@@ -20,11 +17,21 @@
 use nalgebra::Vector3;
 
 use crate::body::BodyTrack;
+use crate::material::Membrane;
 use crate::mesh::TriMesh;
 use crate::progress::Progress;
-use crate::tiling::patterns::Membrane;
 
+mod bending;
+mod contact;
 pub mod error;
+mod integrator;
+mod linear;
+mod orthotropic;
+mod run;
+pub mod scenes;
+mod surface;
+#[cfg(test)]
+mod uniaxial_tests;
 
 pub use error::SimError;
 
@@ -78,9 +85,11 @@ pub struct SimSettings {
     /// Keep a snapshot (positions, stress, sliding) of every pose in [`SimResult::poses`].
     /// Default false.
     pub keep_poses: bool,
-    /// Newton converges when its step moves no vertex by more than this, in mm. Default 1e-3.
+    /// Newton converges when its step moves no vertex by more than this, in mm. Default 0.01
+    /// (in tension Newton converges quadratically, so the stressed regions are far more
+    /// accurate than this; the slowest are soft wrinkling regions).
     pub newton_tolerance_mm: f64,
-    /// Newton iterations allowed per time step before [`SimError::NoConvergence`]. Default 80.
+    /// Newton iterations allowed per time step before [`SimError::NoConvergence`]. Default 200.
     pub max_newton_iterations: u32,
 }
 
@@ -97,8 +106,8 @@ impl Default for SimSettings {
             settle_steps: 10,
             sliding_region: Vec::new(),
             keep_poses: false,
-            newton_tolerance_mm: 1e-3,
-            max_newton_iterations: 80,
+            newton_tolerance_mm: 0.01,
+            max_newton_iterations: 200,
         }
     }
 }
@@ -170,6 +179,17 @@ pub fn simulate(
     settings: &SimSettings,
     progress: &dyn Progress,
 ) -> Result<SimResult, SimError> {
-    let _ = (garment, body, settings, progress);
-    Err(SimError::NotYetImplemented)
+    body.validate().map_err(|e| SimError::BadBody {
+        reason: e.to_string(),
+    })?;
+    let keyframes = run::Keyframes {
+        triangles: body.triangles.clone(),
+        times: body.times.clone(),
+        positions: body
+            .frames
+            .iter()
+            .map(|frame| frame.iter().map(|p| p * 1e-3).collect())
+            .collect(),
+    };
+    run::run(garment, &keyframes, settings, progress)
 }

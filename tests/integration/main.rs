@@ -10,4 +10,5 @@ mod hil;
 mod machine;
 mod pipeline;
 mod plan;
+mod sim;
 mod tiling;
