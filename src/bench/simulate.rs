@@ -62,13 +62,10 @@ fn leg_body(poses: usize, duration_s: f64) -> BodyTrack {
     scenes::moving_body(times, |t| {
         let x = (t / total).clamp(0.0, 1.0);
         let s = x * x * (3.0 - 2.0 * x);
-        let mut mesh = scenes::tube_with_radius(
-            TOP_MM - LENGTH_MM - 120.0,
-            LENGTH_MM + 240.0,
-            72,
-            90,
-            |z| leg_radius(z, s),
-        );
+        let mut mesh =
+            scenes::tube_with_radius(TOP_MM - LENGTH_MM - 120.0, LENGTH_MM + 240.0, 72, 90, |z| {
+                leg_radius(z, s)
+            });
         let (shift, turn) = (-15.0 * s, 6f64.to_radians() * s);
         for p in &mut mesh.positions {
             let (c, sn) = (turn.cos(), turn.sin());
@@ -115,7 +112,9 @@ pub fn run(args: Args) -> miette::Result<()> {
         args.duration_s,
         args.steps_per_pose
     );
-    println!("paper (ARCSim, 8-core i7-9700): leggings 16,247 triangles, 72 poses: 631.15 s per cycle");
+    println!(
+        "paper (ARCSim, 8-core i7-9700): leggings 16,247 triangles, 72 poses: 631.15 s per cycle"
+    );
     for &n in &args.triangles {
         let g = garment(n, settings.contact_thickness_mm, firm);
         let cpu0 = cpu_seconds();

@@ -29,6 +29,11 @@ const FREEZE_ITERATIONS: u32 = 30;
 /// contact pressure.
 const DRIFT_TOLERANCE: f64 = 1e-6;
 
+/// Where friction acts, a step has converged only when its Newton step is also below this
+/// fraction of the stick zone ε = ε_v h: the stick zone is that small, so a looser tolerance
+/// would stop Newton while a sliding vertex is still held as if stuck.
+const STICK_TOLERANCE: f64 = 0.1;
+
 /// The garment as a discrete mechanical system.
 pub struct Model {
     pub vertex_count: usize,
@@ -428,17 +433,35 @@ impl Model {
                 }
             }
             report.final_step = step_max;
-            if std::env::var_os("KNITD_SIM_TRACE").is_some() {
-                eprintln!("iter {} step {:.3e} frozen {} contacts {}", report.iterations, step_max, frozen, contacts.len());
-            }
-            if step_max <= p.tolerance {
+            tracing::trace!(
+                iteration = report.iterations,
+                step_m = step_max,
+                frozen,
+                contacts = contacts.len(),
+                "newton iteration"
+            );
+            // Inside the stick zone of friction (|u| < ε) a step of the tolerance's size can
+            // still be the whole sliding of a step: measure convergence against ε as well.
+            let sticking =
+                p.contact.friction > 0.0 && contacts.iter().any(|c| c.normal_force > 0.0);
+            let tolerance = if sticking {
+                p.tolerance.min(STICK_TOLERANCE * p.contact.epsilon)
+            } else {
+                p.tolerance
+            };
+            if step_max <= tolerance {
                 for i in 0..n {
                     x[i] += Vector3::new(rhs[3 * i], rhs[3 * i + 1], rhs[3 * i + 2]);
                 }
-                let drift = if frozen { self.contact_drift(&x, body, p, &mut state.hint, contacts) } else { 0.0 };
-                if std::env::var_os("KNITD_SIM_TRACE").is_some() {
-                    eprintln!("  drift {drift:.3e}");
-                }
+                let drift = if frozen {
+                    self.contact_drift(&x, body, p, &mut state.hint, contacts)
+                } else {
+                    0.0
+                };
+                tracing::trace!(
+                    drift_m = drift,
+                    "contacts re-queried at the converged iterate"
+                );
                 if drift <= DRIFT_TOLERANCE.min(p.tolerance) {
                     report.converged = true;
                     break;
@@ -465,9 +488,7 @@ impl Model {
                 }
                 alpha *= 0.5;
             }
-            if std::env::var_os("KNITD_SIM_TRACE").is_some() {
-                eprintln!("  alpha {alpha:.3e} accepted {accepted}");
-            }
+            tracing::trace!(alpha, accepted, "line search");
             if accepted {
                 std::mem::swap(&mut x, &mut trial);
                 stalled = 0;

@@ -180,10 +180,7 @@ impl MembraneElement {
                 hessian[ka][kb] = block * self.area;
             }
         }
-        ElementEval {
-            gradient,
-            hessian,
-        }
+        ElementEval { gradient, hessian }
     }
 
     /// The largest principal Cauchy membrane stress, in Pa through the thickness.

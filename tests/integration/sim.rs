@@ -213,7 +213,10 @@ fn a_tight_tube_on_a_still_body_does_not_slide_and_carries_its_hoop_stress() {
     let rest_radius = tight_tube(&settings).rest.positions[0].xy().norm();
     let d_hat = settings.contact_thickness_mm;
     let facet = 50.0 * (std::f64::consts::PI / BODY_AROUND as f64).cos();
-    let (eps_low, eps_high) = ((facet + d_hat) / rest_radius - 1.0, (50.0 + d_hat) / rest_radius - 1.0);
+    let (eps_low, eps_high) = (
+        (facet + d_hat) / rest_radius - 1.0,
+        (50.0 + d_hat) / rest_radius - 1.0,
+    );
     let nu21 = m.poisson_ratio * m.wale_modulus_n_per_m / m.course_modulus_n_per_m;
     let to_kpa = 1.0 / m.thickness_mm; // N/m over mm = kPa
     let low = m.course_modulus_n_per_m * eps_low * to_kpa;
@@ -244,7 +247,15 @@ fn halving_the_time_step_barely_changes_the_metrics_of_a_short_motion() {
     let fine = run(4);
     // The bulge stretches the tube and pushes it along the axis: both metrics are well above
     // their resting values.
-    eprintln!("coarse σ_max {} σ_p99 {} d_max {}; fine σ_max {} σ_p99 {} d_max {}", coarse.sigma_max_kpa, coarse.sigma_p99_kpa, coarse.d_max_mm, fine.sigma_max_kpa, fine.sigma_p99_kpa, fine.d_max_mm);
+    eprintln!(
+        "coarse σ_max {} σ_p99 {} d_max {}; fine σ_max {} σ_p99 {} d_max {}",
+        coarse.sigma_max_kpa,
+        coarse.sigma_p99_kpa,
+        coarse.d_max_mm,
+        fine.sigma_max_kpa,
+        fine.sigma_p99_kpa,
+        fine.d_max_mm
+    );
     assert!(fine.sigma_max_kpa > 8.0, "σ_max {}", fine.sigma_max_kpa);
     assert!(fine.d_max_mm > 1.0, "d_max {}", fine.d_max_mm);
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
@@ -394,7 +405,12 @@ fn bad_inputs_are_refused_with_the_reason() {
 #[test]
 #[ignore]
 fn probe_drape() {
-    let env = |k: &str, d: f64| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
+    let env = |k: &str, d: f64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
     let radius = 50.0;
     let ball = scenes::sphere(Vector3::zeros(), radius, 24, 48);
     let body = scenes::still_body(&ball, times(31, 1.5));
@@ -408,7 +424,11 @@ fn probe_drape() {
     let side = env("SIDE", 160.0);
     let n = env("N", 24.0) as usize;
     let sheet = scenes::sheet(
-        Vector3::new(-side / 2.0, -side / 2.0, radius + settings.contact_thickness_mm),
+        Vector3::new(
+            -side / 2.0,
+            -side / 2.0,
+            radius + settings.contact_thickness_mm,
+        ),
         Vector3::x(),
         Vector3::y(),
         side,
