@@ -23,6 +23,7 @@ use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::machine::outputs::{self, OutputError, OutputFile};
 use crate::machine::profile::{MachineCatalog, ProfileError};
 use crate::material::{self, PatternError, PatternLibrary};
+use crate::mesh::seam::{edges_nearest_seam, Seam, Segment};
 use crate::mesh::{self, Adjacency, TriMesh};
 use crate::progress::Progress;
 use crate::render::{self, RenderError, RenderOptions};
@@ -121,6 +122,10 @@ pub enum PlanError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Machine(#[from] OutputError),
+
+    #[error("the design asks for the inverse design of [elastic], which needs the cloth simulator; this build of knitd does not have it yet")]
+    #[diagnostic(help("remove [elastic] and paint the levels with [material] regions, or plan the design with a newer knitd"))]
+    ElasticUnavailable,
 
     #[error("the knitting map breaks an invariant: {0}")]
     #[diagnostic(help("this is a bug in knitd; please report it with the design attached"))]
@@ -401,6 +406,8 @@ pub struct Plan {
     pub report: PlanReport,
     /// Machine programs named by the design's targets (`needles.jsonl`, `program.k`, …).
     pub machine_files: Vec<OutputFile>,
+    /// Stitch-mesh edges along the garment's seams (a tube's cut), drawn on the map picture.
+    pub garment_seam_edges: Vec<[u32; 2]>,
 }
 
 /// `report.json`.
@@ -424,6 +431,11 @@ pub struct GarmentReport {
     pub stitch_height_mm: f64,
     /// Triangles per material level (0 firm, 1 medium, 2 soft).
     pub triangles_per_level: Vec<usize>,
+    /// The seams a tube was opened along (`[garment] cut`), in the vertex numbers of the
+    /// garment as given; empty for a garment that is a disk.
+    pub seams: Vec<Seam>,
+    /// Stitch-mesh edges along those seams (marked on `knitting_map.png`).
+    pub seam_stitch_edges: usize,
 }
 
 /// Runs the whole pipeline on a loaded design.
@@ -436,6 +448,9 @@ pub fn plan(
     let library = config
         .patterns
         .with_overrides(&design.pattern_overrides, "design.toml [patterns]")?;
+    if design.elastic.is_some() {
+        return Err(PlanError::ElasticUnavailable);
+    }
     let max_float = max_float_of_targets(design, config)?;
     library.validate(max_float)?;
     let triangle_levels = design.material.levels(&design.garment)?;
@@ -476,6 +491,7 @@ pub fn plan(
     progress.finish_stage("machine", seconds);
     timings.insert("machine".into(), seconds);
 
+    let garment_seam_edges = garment_seam_edges(design, &surface)?;
     let triangles_per_level = material::count_per_level(&triangle_levels);
     let report = PlanReport {
         format: REPORT_FORMAT,
@@ -487,6 +503,8 @@ pub fn plan(
             stitch_width_mm: k.stitch_width_mm,
             stitch_height_mm: k.stitch_height_mm,
             triangles_per_level,
+            seams: design.seams.clone(),
+            seam_stitch_edges: garment_seam_edges.len(),
         },
         surface: surface.report.clone(),
         timings,
@@ -496,7 +514,58 @@ pub fn plan(
         surface,
         report,
         machine_files,
+        garment_seam_edges,
     })
+}
+
+/// The boundary edges of the stitch mesh that lie along the garment's seams on M̃: nearer to a
+/// seam edge of M̃'s boundary than to any other boundary edge (the seam's vertices keep their
+/// numbers through the cuts and M̃; both sides of each seam count).
+fn garment_seam_edges(design: &Design, surface: &SurfacePlan) -> Result<Vec<[u32; 2]>, PlanError> {
+    if design.seams.is_empty() {
+        return Ok(Vec::new());
+    }
+    let key = |a: u32, b: u32| if a < b { [a, b] } else { [b, a] };
+    let mut seam_edges: Vec<[u32; 2]> = design
+        .seams
+        .iter()
+        .flat_map(|seam| seam.sides.iter())
+        .flat_map(|side| side.windows(2).map(|w| key(w[0], w[1])))
+        .collect();
+    seam_edges.sort_unstable();
+    let tilde = &surface.mesh_tilde;
+    let adjacency = Adjacency::new(tilde).map_err(FieldError::from)?;
+    let boundary: Vec<Segment> = adjacency
+        .edges
+        .iter()
+        .enumerate()
+        .filter(|&(e, _)| adjacency.is_boundary_edge(e as u32))
+        .map(|(_, &[a, b])| {
+            (
+                tilde.positions[a as usize],
+                tilde.positions[b as usize],
+                seam_edges.binary_search(&[a, b]).is_ok(),
+            )
+        })
+        .collect();
+    let mut edges: Vec<[u32; 2]> = surface
+        .stitch_mesh
+        .faces
+        .iter()
+        .flat_map(|f| (0..f.len()).map(move |k| key(f[k], f[(k + 1) % f.len()])))
+        .collect();
+    edges.sort_unstable();
+    // Boundary edges: used by one stitch only.
+    let stitch_boundary: Vec<[u32; 2]> = edges
+        .chunk_by(|a, b| a == b)
+        .filter(|run| run.len() == 1)
+        .map(|run| run[0])
+        .collect();
+    Ok(edges_nearest_seam(
+        &surface.stitch_mesh.vertices,
+        stitch_boundary,
+        &boundary,
+    ))
 }
 
 /// The float limit: the smallest `max_float` of the machines the design targets.
@@ -557,10 +626,11 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
         },
         OutputFile {
             name: "knitting_map.png".into(),
-            bytes: render::knitting_map_png_with_seams(
+            bytes: render::knitting_map_png_with_marks(
                 &plan.surface.map,
                 &RenderOptions::default(),
                 &plan.surface.report.tiling.seam_edges,
+                &plan.garment_seam_edges,
             )?,
         },
         OutputFile {
