@@ -353,17 +353,14 @@ impl Model {
             hint[i] = cp.triangle;
             let now = (d_hat - cp.distance).max(0.0);
             let (plane, lagged) = match next.peek() {
-                Some(c) if c.vertex as usize == i => {
-                    let c = next.next().map_or((0.0, 0.0), |c| {
-                        let lagged = if c.stiffness > 0.0 {
-                            c.normal_force / c.stiffness
-                        } else {
-                            0.0
-                        };
-                        ((d_hat - c.distance(xi)).max(0.0), lagged)
-                    });
-                    c
-                }
+                Some(c) if c.vertex as usize == i => next.next().map_or((0.0, 0.0), |c| {
+                    let lagged = if c.stiffness > 0.0 {
+                        c.normal_force / c.stiffness
+                    } else {
+                        0.0
+                    };
+                    ((d_hat - c.distance(xi)).max(0.0), lagged)
+                }),
                 _ => (0.0, 0.0),
             };
             drift = drift.max((now - plane).abs()).max((now - lagged).abs());

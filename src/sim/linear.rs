@@ -44,6 +44,9 @@ pub struct NewtonSystem {
 impl NewtonSystem {
     /// Build the pattern for `vertex_count` vertices whose coupled pairs are `pairs` (any
     /// order, duplicates allowed; the diagonal is always present) and factor it symbolically.
+    // The column c within a block both indexes its offsets and sets how many rows a diagonal
+    // block stores in that column.
+    #[allow(clippy::needless_range_loop)]
     pub fn new(vertex_count: usize, pairs: &[(u32, u32)]) -> Result<NewtonSystem, String> {
         let mut neighbours: Vec<Vec<u32>> = (0..vertex_count as u32).map(|j| vec![j]).collect();
         for &(a, b) in pairs {

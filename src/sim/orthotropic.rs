@@ -217,7 +217,7 @@ fn smallest_eigenvalue_sym2(s: &Matrix2<f64>) -> f64 {
 fn project_psd6(h: Matrix6<f64>) -> Matrix6<f64> {
     let eig = SymmetricEigen::new(h);
     let clamped = Vector6::from_iterator(eig.eigenvalues.iter().map(|&l| l.max(0.0)));
-    &eig.eigenvectors * Matrix6::from_diagonal(&clamped) * eig.eigenvectors.transpose()
+    eig.eigenvectors * Matrix6::from_diagonal(&clamped) * eig.eigenvectors.transpose()
 }
 
 #[cfg(test)]

@@ -54,7 +54,7 @@ impl Keyframes {
             ));
         }
         for (k, w) in self.times.windows(2).enumerate() {
-            if !(w[1] > w[0]) {
+            if w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater) {
                 return bad(format!(
                     "pose {} at {} s does not come after pose {k} at {} s",
                     k + 1,

@@ -85,7 +85,7 @@ fn a_sheet_on_an_incline_slides_only_when_tan_theta_exceeds_mu() {
     // by less than ε_v·h per step, so less than ε_v·T in all.
     let creep_bound_mm = settings.stick_speed_mm_per_s * duration;
     for ratio in [0.5, 0.9] {
-        let theta = (ratio * mu as f64).atan();
+        let theta = (ratio * mu).atan();
         let r = incline(theta, &settings, duration);
         assert!(
             r.d_max_mm < creep_bound_mm,
@@ -400,47 +400,4 @@ fn bad_inputs_are_refused_with_the_reason() {
     b.times[1] = 0.0;
     let err = simulate(&good, &b, &settings, &NoProgress).expect_err("refused");
     assert!(matches!(err, SimError::BadBody { .. }), "{err}");
-}
-
-#[test]
-#[ignore]
-fn probe_drape() {
-    let env = |k: &str, d: f64| {
-        std::env::var(k)
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(d)
-    };
-    let radius = 50.0;
-    let ball = scenes::sphere(Vector3::zeros(), radius, 24, 48);
-    let body = scenes::still_body(&ball, times(31, 1.5));
-    let settings = SimSettings {
-        settle_steps: 0,
-        friction: env("MU", 0.3),
-        bending_rigidity_n_mm: env("B", 1e-3),
-        steps_per_pose: env("SPP", 2.0) as u32,
-        ..SimSettings::default()
-    };
-    let side = env("SIDE", 160.0);
-    let n = env("N", 24.0) as usize;
-    let sheet = scenes::sheet(
-        Vector3::new(
-            -side / 2.0,
-            -side / 2.0,
-            radius + settings.contact_thickness_mm,
-        ),
-        Vector3::x(),
-        Vector3::y(),
-        side,
-        side,
-        n,
-        n,
-    );
-    let g = garment(sheet, |_| Vector3::x());
-    let t = std::time::Instant::now();
-    let r = simulate(&g, &body, &settings, &NoProgress);
-    match r {
-        Ok(r) => eprintln!("ok {:?} in {:?}", r.stats, t.elapsed()),
-        Err(e) => eprintln!("err {e:?}"),
-    }
 }
