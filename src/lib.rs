@@ -30,4 +30,5 @@ pub mod progress;
 pub mod render;
 pub mod sim;
 pub mod stitch;
+pub mod text;
 pub mod tiling;

@@ -84,10 +84,7 @@ pub(super) fn read_sequence(
     let mut times_s = Vec::with_capacity(names.len());
     for (k, name) in names.iter().enumerate() {
         let file = resolve_in_bundle(design_toml, dir, KEY, &format!("{folder}/{name}"))?;
-        let text = std::fs::read_to_string(&file).map_err(|source| DesignError::Unreadable {
-            path: file.clone(),
-            source,
-        })?;
+        let text = super::paths::read_design_file(&file, super::paths::MAX_DESIGN_FILE_BYTES)?;
         let mesh = obj::parse_obj(&text, &file.display().to_string()).map_err(|source| {
             use miette::Diagnostic as _;
             let help = source

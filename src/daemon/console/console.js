@@ -112,7 +112,8 @@
   const getJson = async (path) => (await api("GET", path)).json();
 
   async function refreshJobs() {
-    state.jobs = await getJson("/v1/jobs");
+    // The newest page of jobs (the list is paginated; a shop floor keeps years of jobs).
+    state.jobs = await getJson("/v1/jobs?recent=200");
   }
   async function refreshMachines() {
     state.machines = await getJson("/v1/machines");
