@@ -28,6 +28,7 @@ pub mod mock;
 pub mod pipeline;
 pub mod progress;
 pub mod render;
+pub mod sim;
 pub mod stitch;
 pub mod text;
 pub mod tiling;

@@ -13,5 +13,6 @@ mod hil;
 mod machine;
 mod pipeline;
 mod plan;
+mod sim;
 mod tidy;
 mod tiling;
