@@ -16,6 +16,20 @@ use knitd::progress::{NoProgress, Progress};
 use super::daemon::inproc::{backends, config, Daemon, FakeKnitter, FakePlanner};
 use super::daemon::{drop_design, eventually};
 
+/// The service in this process with `planner` and a fake knitter of `passes` passes.
+fn fake_daemon(config: knitd::daemon::Config, planner: Arc<dyn Planner>, passes: u32) -> Daemon {
+    Daemon::start(
+        config,
+        backends(
+            planner,
+            FakeKnitter {
+                passes,
+                stepped: false,
+            },
+        ),
+    )
+}
+
 /// A design bundle of the real pipeline: the bundled sheet with a different size and stitch.
 fn sheet_design(dir: &Path, name: &str, size_mm: f64, stitch_mm: f64) -> PathBuf {
     let bundle = dir.join(name);
@@ -64,16 +78,7 @@ fn plan_with(planner: &ChildPlanner, dir: &Path) -> Result<PlanOutcome, PlanFail
 knitd_test!(bug1_dotted_job_names_get_their_own_scratch_folders, |dir| {
     let mut c = config(dir, false);
     c.planning.workers = 2;
-    let d = Daemon::start(
-        c,
-        backends(
-            Arc::new(FakePlanner),
-            FakeKnitter {
-                passes: 1,
-                stepped: false,
-            },
-        ),
-    );
+    let d = fake_daemon(c, Arc::new(FakePlanner), 1);
     let mut names = Vec::new();
     for i in 0..16 {
         for level in [0, 2] {
@@ -172,16 +177,7 @@ printf '{"event":"planned","outputs":["%s/knitting_map.json"],"dat":null}\n' "$o
     );
     let c = config(dir, false);
     let planner = child_planner(script, 1024, 60);
-    let d = Daemon::start(
-        c,
-        backends(
-            Arc::new(planner),
-            FakeKnitter {
-                passes: 1,
-                stepped: false,
-            },
-        ),
-    );
+    let d = fake_daemon(c, Arc::new(planner), 1);
     drop_design(&dir.join("inbox"), "bad", "name = \"bad\"\n");
     drop_design(&dir.join("inbox"), "good", "name = \"good\"\n");
     let bad = d.wait_for("bad failed", |j| {
@@ -201,16 +197,7 @@ knitd_test!(bug3_an_idle_notify_inbox_stays_idle, |dir| {
     let mut c = config(dir, false);
     c.inbox.watch = knitd::daemon::config::WatchMode::Notify;
     c.inbox.poll_seconds = 1.0;
-    let d = Daemon::start(
-        c,
-        backends(
-            Arc::new(FakePlanner),
-            FakeKnitter {
-                passes: 1,
-                stepped: false,
-            },
-        ),
-    );
+    let d = fake_daemon(c, Arc::new(FakePlanner), 1);
     // A folder with a non-UTF-8 name, and a design folder that is not complete.
     use std::os::unix::ffi::OsStrExt;
     fs::create_dir(
@@ -260,16 +247,7 @@ knitd_test!(bug4_error_texts_quoting_input_are_bounded, |dir| {
 });
 
 knitd_test!(bug4_the_job_list_is_paginated, |dir| {
-    let d = Daemon::start(
-        config(dir, false),
-        backends(
-            Arc::new(FakePlanner),
-            FakeKnitter {
-                passes: 1,
-                stepped: false,
-            },
-        ),
-    );
+    let d = fake_daemon(config(dir, false), Arc::new(FakePlanner), 1);
     for i in 0..5 {
         drop_design(&dir.join("inbox"), &format!("p{i}"), "name = \"p\"\n");
     }
@@ -345,15 +323,10 @@ knitd_test!(
             "worker",
             r#"printf '{"event":"stage","name":"simulate","total":10}\n'; exec sleep 600"#,
         );
-        let d = Daemon::start(
+        let d = fake_daemon(
             config(dir, false),
-            backends(
-                Arc::new(child_planner(script, 1024, 600)),
-                FakeKnitter {
-                    passes: 1,
-                    stepped: false,
-                },
-            ),
+            Arc::new(child_planner(script, 1024, 600)),
+            1,
         );
         drop_design(&dir.join("inbox"), "slow", "name = \"slow\"\n");
         let job = d.wait_for("planning", |j| {
@@ -378,16 +351,7 @@ knitd_test!(
         c.share.retry_initial_seconds = 0.1;
         c.share.retry_max_seconds = 0.3;
         let output = c.paths.output.clone();
-        let d = Daemon::start(
-            c.clone(),
-            backends(
-                Arc::new(FakePlanner),
-                FakeKnitter {
-                    passes: 1,
-                    stepped: false,
-                },
-            ),
-        );
+        let d = fake_daemon(c.clone(), Arc::new(FakePlanner), 1);
         // The output folder is replaced by a file: nothing can be created in it (even as root,
         // whom permissions would not stop).
         fs::remove_dir(&output).unwrap();
@@ -437,16 +401,7 @@ knitd_test!(
             }
             assert_eq!(store.take_queued().unwrap().unwrap().plan_attempts, 3);
         }
-        let d = Daemon::start(
-            c,
-            backends(
-                Arc::new(FakePlanner),
-                FakeKnitter {
-                    passes: 1,
-                    stepped: false,
-                },
-            ),
-        );
+        let d = fake_daemon(c, Arc::new(FakePlanner), 1);
         let job = d.wait_for("failed", |j| {
             j.id == "doomed-1" && j.state == JobState::Failed
         });
@@ -468,16 +423,7 @@ knitd_test!(bug8_slowloris_connections_are_closed_and_capped, |dir| {
     let mut c = config(dir, false);
     c.api.max_connections = 16;
     c.api.header_timeout_seconds = 0.5;
-    let d = Daemon::start(
-        c,
-        backends(
-            Arc::new(FakePlanner),
-            FakeKnitter {
-                passes: 1,
-                stepped: false,
-            },
-        ),
-    );
+    let d = fake_daemon(c, Arc::new(FakePlanner), 1);
     let addr = d.svc().addr;
     let mut slow: Vec<TcpStream> = (0..200)
         .map(|_| {
@@ -520,16 +466,7 @@ knitd_test!(
         let mut c = config(dir, false);
         c.inbox.settle_seconds = 0.5;
         c.inbox.poll_seconds = 0.05;
-        let d = Daemon::start(
-            c,
-            backends(
-                Arc::new(FakePlanner),
-                FakeKnitter {
-                    passes: 1,
-                    stepped: false,
-                },
-            ),
-        );
+        let d = fake_daemon(c, Arc::new(FakePlanner), 1);
         let design = dir.join("inbox/torn");
         fs::create_dir_all(&design).unwrap();
         // The copy tool keeps its file open: its writes follow the file into the claimed folder.
@@ -575,16 +512,7 @@ knitd_test!(bug10_a_blank_api_token_is_refused, |dir| {
 });
 
 knitd_test!(bug10_api_errors_for_bad_paths_and_bodies_are_json, |dir| {
-    let d = Daemon::start(
-        config(dir, false),
-        backends(
-            Arc::new(FakePlanner),
-            FakeKnitter {
-                passes: 1,
-                stepped: false,
-            },
-        ),
-    );
+    let d = fake_daemon(config(dir, false), Arc::new(FakePlanner), 1);
     let addr = d.svc().addr;
     let ask = |request: &str| -> (u16, serde_json::Value) {
         let mut s = TcpStream::connect(addr).unwrap();
@@ -747,16 +675,7 @@ impl Planner for StreamPlanner {
 }
 
 knitd_test!(one_truth_a_stream_for_another_profile_is_refused, |dir| {
-    let d = Daemon::start(
-        config(dir, false),
-        backends(
-            Arc::new(StreamPlanner),
-            FakeKnitter {
-                passes: 2,
-                stepped: false,
-            },
-        ),
-    );
+    let d = fake_daemon(config(dir, false), Arc::new(StreamPlanner), 2);
     drop_design(&dir.join("inbox"), "for930", "profile: kh930\n");
     let job = d.wait_for("planned", |j| {
         j.name == "for930" && j.state == JobState::Planned
