@@ -31,6 +31,10 @@ pub struct Args {
     /// Implicit Euler steps per pose interval.
     #[arg(long, default_value_t = SimSettings::default().steps_per_pose)]
     pub steps_per_pose: u32,
+    /// Negative ease of the garment: the body's girth over the garment's stress-free girth,
+    /// minus one.
+    #[arg(long, default_value_t = 0.03)]
+    pub ease: f64,
 }
 
 /// CPU seconds this process has run (Linux `/proc/self/schedstat`); `None` elsewhere.
@@ -76,11 +80,15 @@ fn leg_body(poses: usize, duration_s: f64) -> BodyTrack {
 }
 
 /// A tube around the leg from 40 mm below the top to 40 mm above the bottom of the body's
-/// tapered part, `offset` mm outside its rest surface, with about `triangles` triangles.
-fn garment(triangles: usize, offset: f64, firm: Membrane) -> SimGarment {
+/// tapered part, with about `triangles` triangles. Leggings are worn tight: the tube's
+/// stress-free radius is the body's plus the contact thickness `offset`, divided by
+/// 1 + `ease` (a negative ease), so it starts inside the contact surface and settling stretches
+/// it onto the leg; a garment with no negative ease would carry no pressure, hence no friction,
+/// and slide down the leg under gravity.
+fn garment(triangles: usize, offset: f64, ease: f64, firm: Membrane) -> SimGarment {
     let (top, bottom) = (TOP_MM - 40.0, TOP_MM - LENGTH_MM + 40.0);
     let length = top - bottom;
-    let mean_radius = leg_radius((top + bottom) / 2.0, 0.0) + offset;
+    let mean_radius = (leg_radius((top + bottom) / 2.0, 0.0) + offset) / (1.0 + ease);
     // Near-equilateral cells: rows are √3/2 of a cell width apart.
     let cells = triangles as f64 / 2.0;
     let around = (cells * 0.866 * std::f64::consts::TAU * mean_radius / length)
@@ -89,7 +97,7 @@ fn garment(triangles: usize, offset: f64, firm: Membrane) -> SimGarment {
         .max(8.0) as usize;
     let along = (cells / around as f64).round().max(2.0) as usize;
     let mesh = scenes::tube_with_radius(bottom, length, around, along, |z| {
-        leg_radius(z, 0.0) + offset
+        (leg_radius(z, 0.0) + offset) / (1.0 + ease)
     });
     SimGarment {
         course_direction: scenes::directions_in_plane(&mesh, scenes::around_z),
@@ -99,6 +107,25 @@ fn garment(triangles: usize, offset: f64, firm: Membrane) -> SimGarment {
 }
 
 pub fn run(args: Args) -> miette::Result<()> {
+    if !(0.0..=0.5).contains(&args.ease) {
+        miette::bail!("--ease {} is outside 0 to 0.5", args.ease);
+    }
+    if !(2..=10_000).contains(&args.poses) {
+        miette::bail!("--poses {} is outside 2 to 10000", args.poses);
+    }
+    if !(args.duration_s.is_finite() && args.duration_s > 0.0 && args.duration_s <= 3600.0) {
+        miette::bail!("--duration-s {} is outside (0, 3600] s", args.duration_s);
+    }
+    if let Some(&n) = args
+        .triangles
+        .iter()
+        .find(|&&n| !(8..=crate::sim::MAX_TRIANGLES).contains(&n))
+    {
+        miette::bail!(
+            "--triangles {n} is outside 8 to {} (the simulator's limit)",
+            crate::sim::MAX_TRIANGLES
+        );
+    }
     let firm = PatternLibrary::bundled()?.for_level(0)?.membrane;
     let settings = SimSettings {
         steps_per_pose: args.steps_per_pose,
@@ -106,17 +133,18 @@ pub fn run(args: Args) -> miette::Result<()> {
     };
     let body = leg_body(args.poses, args.duration_s);
     println!(
-        "knitd bench simulate: tube on a moving leg-sized body ({} body triangles), {} poses over {} s, {} steps per pose, firm pattern",
+        "knitd bench simulate: tube on a moving leg-sized body ({} body triangles), {} poses over {} s, {} steps per pose, firm pattern, {} % negative ease",
         body.triangles.len(),
         args.poses,
         args.duration_s,
-        args.steps_per_pose
+        args.steps_per_pose,
+        args.ease * 100.0
     );
     println!(
         "paper (ARCSim, 8-core i7-9700): leggings 16,247 triangles, 72 poses: 631.15 s per cycle"
     );
     for &n in &args.triangles {
-        let g = garment(n, settings.contact_thickness_mm, firm);
+        let g = garment(n, settings.contact_thickness_mm, args.ease, firm);
         let cpu0 = cpu_seconds();
         let start = Instant::now();
         let r = simulate(&g, &body, &settings, &NoProgress)?;

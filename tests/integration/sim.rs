@@ -401,3 +401,83 @@ fn bad_inputs_are_refused_with_the_reason() {
     let err = simulate(&good, &b, &settings, &NoProgress).expect_err("refused");
     assert!(matches!(err, SimError::BadBody { .. }), "{err}");
 }
+
+#[test]
+fn degenerate_and_oversized_inputs_are_refused_before_any_work() {
+    let settings = SimSettings::default();
+    let body = bulging_cylinder(times(2, 0.1), |_| 0.0);
+    let good = tight_tube(&settings);
+
+    // Vertex 1 collapsed onto vertex 0: triangle 0 (which has both) has no area.
+    let mut g = good.clone();
+    g.rest.positions[1] = g.rest.positions[0];
+    let err = simulate(&g, &body, &settings, &NoProgress).expect_err("refused");
+    assert!(
+        matches!(err, SimError::DegenerateTriangle { triangle: 0, .. }),
+        "{err}"
+    );
+
+    let mut g = good.clone();
+    g.rest.positions[7].y = f64::NAN;
+    let err = simulate(&g, &body, &settings, &NoProgress).expect_err("refused");
+    assert!(
+        matches!(err, SimError::NonFiniteGarment { vertex: 7 }),
+        "{err}"
+    );
+
+    // More triangles than the limit.
+    let cells = (knitd::sim::MAX_TRIANGLES / 2 + 1) as f64;
+    let n = cells.sqrt().ceil() as usize;
+    let huge = scenes::sheet(
+        Vector3::zeros(),
+        Vector3::x(),
+        Vector3::y(),
+        1000.0,
+        1000.0,
+        n,
+        n,
+    );
+    let g = garment(huge, |_| Vector3::x());
+    let err = simulate(&g, &body, &settings, &NoProgress).expect_err("refused");
+    assert!(matches!(err, SimError::TooLarge { .. }), "{err}");
+
+    // More time steps than the limit: 101 poses × 1000 steps per pose.
+    let long = bulging_cylinder(times(101, 10.0), |_| 0.0);
+    let bad = SimSettings {
+        steps_per_pose: 1000,
+        ..SimSettings::default()
+    };
+    let err = simulate(&good, &long, &bad, &NoProgress).expect_err("refused");
+    assert!(
+        matches!(err, SimError::TooManySteps { steps, limit } if steps > limit),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_newton_solve_that_runs_out_of_iterations_is_an_error_that_names_the_step() {
+    // One Newton iteration cannot settle a tube onto a body it is tight on.
+    let settings = SimSettings {
+        max_newton_iterations: 1,
+        ..SimSettings::default()
+    };
+    let body = bulging_cylinder(times(3, 0.1), |t| 100.0 * t);
+    let err = simulate(&tight_tube(&settings), &body, &settings, &NoProgress)
+        .expect_err("does not converge");
+    match &err {
+        SimError::NoConvergence {
+            iterations,
+            residual_mm,
+            tolerance_mm,
+            ..
+        } => {
+            assert_eq!(*iterations, 1);
+            assert!(residual_mm > tolerance_mm, "{err}");
+        }
+        other => panic!("expected NoConvergence, got {other}"),
+    }
+    let text = err.to_string();
+    assert!(text.contains("time step"), "{text}");
+    use miette::Diagnostic as _;
+    assert!(err.help().is_some());
+}
