@@ -28,6 +28,7 @@
 //!   carrier) over every live needle, `outhook` of the waste carrier, then every needle is
 //!   dropped: the waste holds the last course until it is bound off or linked by hand.
 
+use super::validate::parked_slot;
 use super::{KnitoutError, KnitoutProgram, Line, Needle, NeedleOpKind, YarnOp};
 use crate::knitmap::{Direction, KnittingMap, Yarn};
 use crate::machine::profile::{MachineProfile, VBedSettings, MIN_LOOPS_BEFORE_RELEASE};
@@ -66,8 +67,14 @@ pub fn from_map(
         hook_knits: 0,
         hook_slot: None,
         stitch: None,
+        presser: false,
         position: Default::default(),
+        parked: Default::default(),
         course: None,
+        region: map.course_order[0].yarn_region,
+        loop_region: vec![None; map.wales as usize + 2],
+        max_float: profile.max_float,
+        max_needle: i32::from(profile.needle_count) - 1,
     };
     w.headers();
     for note in absorbed {
@@ -87,6 +94,7 @@ pub fn from_map(
             ));
             w.take_out_all()?;
             region = run.yarn_region;
+            w.region = region;
         }
         let course_yarns = &yarns[run.course as usize];
         if let Some(f) = long_float(course_yarns, profile.max_float) {
@@ -109,6 +117,20 @@ pub fn from_map(
             run.last_wale,
             run.yarn_region
         ));
+        let (lo, hi) = (wale_needle(run.first_wale), wale_needle(run.last_wale));
+        // A short-row turn: the needle beyond the course's start holds a loop of this yarn
+        // region that the course does not knit. A tuck on it closes the hole the turn would
+        // leave between the held loop and the course's first stitch.
+        let beyond_start = match run.direction {
+            Direction::Right => lo - 1,
+            Direction::Left => hi + 1,
+        };
+        let turn_tuck = (vbed.tuck_at_turns
+            && w.loop_region.get(beyond_start as usize).copied().flatten()
+                == Some(run.yarn_region))
+        .then_some(beyond_start);
+        // Loops held outside the course: the fabric presser holds the work down.
+        let held = (0..w.live.len() as i32).any(|n| w.live[n as usize] && (n < lo || n > hi));
         for yarn in pass_order(course_yarns, |y| w.active.contains(&vbed.carrier(y))) {
             let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
                 .zip(course_yarns)
@@ -122,10 +144,15 @@ pub fn from_map(
             else {
                 continue;
             };
-            w.carrier_pass(vbed.carrier(yarn), run.direction, &own[first..=last])?;
-        }
-        for wale in run.first_wale..=run.last_wale {
-            w.live[wale_needle(wale) as usize] = true;
+            // The yarn of the course's first stitch makes the turn's tuck.
+            let tuck = if first == 0 { turn_tuck } else { None };
+            w.carrier_pass(
+                vbed.carrier(yarn),
+                run.direction,
+                &own[first..=last],
+                tuck,
+                held,
+            )?;
         }
     }
     w.comment(" end: carriers out, waste rows, needles dropped".to_string());
@@ -257,8 +284,21 @@ struct Writer<'a> {
     hook_slot: Option<i32>,
     /// The `x-stitch-number` in force.
     stitch: Option<u8>,
+    /// The `x-presser-mode` in force (off until the first `x-presser-mode on`).
+    presser: bool,
     /// Where each carrier is, in half-needles (2n+1 = just right of needle n).
     position: std::collections::BTreeMap<u8, i32>,
+    /// The slot each carrier that has moved is parked at ([`parked_slot`]): what a pass of
+    /// another carrier must not sweep over.
+    parked: std::collections::BTreeMap<u8, i32>,
+    /// The yarn region being written.
+    region: u32,
+    /// Per needle, the yarn region of the course that made its loop.
+    loop_region: Vec<Option<u32>>,
+    /// The profile's longest float.
+    max_float: u32,
+    /// The bed's last needle.
+    max_needle: i32,
     /// The map course being written or, at the end, the last one (for errors); `None` at the
     /// start.
     course: Option<u32>,
@@ -308,7 +348,8 @@ impl Writer<'_> {
             self.free_hook("a pass reaches the yarn-inserting hook")?;
         }
         let stitch = self.stitch_of(c);
-        if self.stitch != Some(stitch) {
+        // A miss forms no loop: the stitch number in force does not matter for it.
+        if kind != NeedleOpKind::Miss && self.stitch != Some(stitch) {
             self.stitch = Some(stitch);
             self.lines
                 .push(Line::Extension(format!("x-stitch-number {stitch}")));
@@ -319,12 +360,19 @@ impl Writer<'_> {
             needle: Needle::front(n),
             carriers: vec![c],
         });
-        if self.hooked == Some(c) && kind != NeedleOpKind::Miss {
-            self.hook_slot.get_or_insert(n + 1);
-            if kind == NeedleOpKind::Knit {
-                self.hook_knits += 1;
+        if kind != NeedleOpKind::Miss {
+            if let Some(slot) = self.live.get_mut(n as usize) {
+                *slot = true;
+                self.loop_region[n as usize] = Some(self.region);
+            }
+            if self.hooked == Some(c) {
+                self.hook_slot.get_or_insert(n + 1);
+                if kind == NeedleOpKind::Knit {
+                    self.hook_knits += 1;
+                }
             }
         }
+        self.parked.insert(c, parked_slot(n, d));
         self.position.insert(
             c,
             match d {
@@ -402,6 +450,7 @@ impl Writer<'_> {
         let Some(&lo) = needles.first() else {
             return Ok(());
         };
+        self.set_presser(false);
         let mut d = match self.position.get(&c) {
             Some(&p) if p < 2 * lo => Direction::Right,
             _ => Direction::Left,
@@ -460,21 +509,32 @@ impl Writer<'_> {
         self.inhook(draw)?;
         self.rows(draw, section, 1, None)?;
         self.take_out(draw)?;
-        for &n in section {
-            self.live[n as usize] = true;
-        }
         self.comment(" the garment: its first course knits on the draw-thread loops".to_string());
         Ok(())
     }
 
-    /// One carrier's pass over `ops` (needle, own stitch) in pass order, first and last own.
+    /// One carrier's pass over `ops` (needle, own stitch) in pass order, first and last own;
+    /// `turn_tuck`: the held needle a short-row turn tucks on first; `held`: loops wait
+    /// outside the course.
     fn carrier_pass(
         &mut self,
         c: u8,
         d: Direction,
         ops: &[(i32, bool)],
+        turn_tuck: Option<i32>,
+        held: bool,
     ) -> Result<(), KnitoutError> {
-        let start = ops[0].0;
+        // Kicks: a carrier parked where this pass acts is moved out of its way first.
+        let reach = ops.iter().filter(|o| o.1).map(|o| o.0).chain(turn_tuck);
+        if let (Some(a), Some(b)) = (reach.clone().min(), reach.max()) {
+            for p in self.active.clone() {
+                if let Some(&s) = self.parked.get(&p) {
+                    if p != c && (a..=b).contains(&s) {
+                        self.kick(p, s, a, b)?;
+                    }
+                }
+            }
+        }
         if !self.active.contains(&c) {
             self.inhook(c)?;
             if d == Direction::Right {
@@ -483,10 +543,14 @@ impl Writer<'_> {
                 let own: Vec<i32> = ops.iter().filter(|o| o.1).map(|o| o.0).collect();
                 for &n in own.iter().rev().step_by(2) {
                     self.op(NeedleOpKind::Tuck, Direction::Left, n, c)?;
-                    self.live[n as usize] = true;
                 }
             }
-        } else if let Some(&pos) = self.position.get(&c) {
+        }
+        let plan = self.pass_plan(d, ops, turn_tuck);
+        let Some(&(start, _)) = plan.first() else {
+            return Ok(());
+        };
+        if let Some(&pos) = self.position.get(&c) {
             // Kickback: the carrier must start on the near side of its first needle.
             let wrong_side = match d {
                 Direction::Right => pos > 2 * start,
@@ -496,20 +560,98 @@ impl Writer<'_> {
                 self.op(NeedleOpKind::Miss, d.reversed(), start, c)?;
             }
         }
-        for &(n, own) in ops {
-            if !own {
-                // The carrier passes the other yarn's needles without acting on them.
-                continue;
-            }
-            let kind = if self.live[n as usize] {
-                NeedleOpKind::Knit
-            } else {
-                NeedleOpKind::Tuck
-            };
+        // The presser holds the fabric down while loops are held or new loops are made, and
+        // stays off while a yarn is on the inserting hook (the hook and the presser collide).
+        let new_loops = plan.iter().any(|&(n, _)| !self.live[n as usize]);
+        self.set_presser(self.hooked.is_none() && (held || new_loops));
+        for (n, kind) in plan {
             self.op(kind, d, n, c)?;
         }
         self.release_when_held();
         Ok(())
+    }
+
+    /// What a pass does, needle by needle in pass order: the turn's tuck, a knit on every own
+    /// needle holding a loop, and alternate-needle tucks on own needles that never held one
+    /// (an increase, a region starting on empty needles): a new needle next on the bed to one
+    /// this pass tucks new is left for the next course over it, unless leaving it would make
+    /// a float longer than the profile allows.
+    fn pass_plan(
+        &self,
+        d: Direction,
+        ops: &[(i32, bool)],
+        turn_tuck: Option<i32>,
+    ) -> Vec<(i32, NeedleOpKind)> {
+        let step = match d {
+            Direction::Right => 1,
+            Direction::Left => -1,
+        };
+        let own: Vec<i32> = ops.iter().filter(|o| o.1).map(|o| o.0).collect();
+        let mut plan: Vec<(i32, NeedleOpKind)> = turn_tuck
+            .map(|m| (m, NeedleOpKind::Tuck))
+            .into_iter()
+            .collect();
+        for (i, &n) in own.iter().enumerate() {
+            if self.live[n as usize] {
+                plan.push((n, NeedleOpKind::Knit));
+                continue;
+            }
+            let after_new_tuck = plan
+                .last()
+                .is_some_and(|&(p, _)| p == n - step && !self.live[p as usize]);
+            let float_fits = match (plan.last(), own.get(i + 1)) {
+                (Some(&(p, _)), Some(&q)) => (q - p).unsigned_abs() - 1 <= self.max_float,
+                _ => true,
+            };
+            if after_new_tuck && float_fits {
+                continue;
+            }
+            plan.push((n, NeedleOpKind::Tuck));
+        }
+        plan
+    }
+
+    /// Moves carrier `p`, parked at slot `s` inside `a..=b` where another carrier's pass is
+    /// about to act, out of the way: a `miss` pass of its own to the nearer side, never onto
+    /// needle 0, past the bed, at or right of the yarn-inserting hook, or onto another
+    /// carrier's slot.
+    fn kick(&mut self, p: u8, s: i32, a: i32, b: i32) -> Result<(), KnitoutError> {
+        let taken: Vec<i32> = self
+            .parked
+            .iter()
+            .filter(|(&q, _)| q != p)
+            .map(|(_, &t)| t)
+            .collect();
+        let mut right = b.max(s + 1);
+        while taken.contains(&right) {
+            right += 1;
+        }
+        let right_ok = right <= self.max_needle && self.hook_slot.is_none_or(|h| right < h);
+        let mut left = a.min(s - 1);
+        while taken.contains(&left) {
+            left -= 1;
+        }
+        let left_ok = left >= 1;
+        let (n, d) = match (left_ok, right_ok) {
+            (true, true) if s - left <= right - s => (left, Direction::Left),
+            (_, true) => (right, Direction::Right),
+            (true, false) => (left, Direction::Left),
+            // Nowhere to go: the validator counts the sweep.
+            (false, false) => return Ok(()),
+        };
+        self.comment(format!(" kick: carrier {p} moves out of the way to f{n}"));
+        self.op(NeedleOpKind::Miss, d, n, p)
+    }
+
+    /// `x-presser-mode on|off` when it changes.
+    fn set_presser(&mut self, on: bool) {
+        if self.presser != on {
+            self.presser = on;
+            self.lines.push(Line::Extension(format!(
+                "x-presser-mode {}",
+                if on { "on" } else { "off" }
+            )));
+        }
     }
 
     /// Rows of waste yarn over every live needle, so the last course stays secure once the
@@ -537,6 +679,7 @@ impl Writer<'_> {
         self.yarn(YarnOp::Outhook(c));
         self.active.retain(|&a| a != c);
         self.position.remove(&c);
+        self.parked.remove(&c);
         Ok(())
     }
 
@@ -610,12 +753,115 @@ mod tests {
             .collect()
     }
 
+    /// The passes after the start that knit or tuck (not kicks or kickbacks).
+    fn firm_and_soft_passes(prog: &KnitoutProgram) -> Vec<CarriagePass> {
+        garment_passes(prog)
+            .into_iter()
+            .filter(|p| p.ops.iter().any(|o| o.0 != NeedleOpKind::Miss))
+            .collect()
+    }
+
+    /// The firm carrier's passes after the start that knit or tuck (not kicks or kickbacks).
+    fn firm_passes(prog: &KnitoutProgram) -> Vec<CarriagePass> {
+        let firm = svr().1.firm_carrier;
+        garment_passes(prog)
+            .into_iter()
+            .filter(|p| p.carriers == [firm] && p.ops.iter().any(|o| o.0 != NeedleOpKind::Miss))
+            .collect()
+    }
+
+    /// The needles a pass tucks on.
+    fn tucks(p: &CarriagePass) -> Vec<i32> {
+        p.ops
+            .iter()
+            .filter(|o| o.0 == NeedleOpKind::Tuck)
+            .map(|o| o.1.number)
+            .collect()
+    }
+
+    #[test]
+    fn short_row_turns_tuck_on_the_held_neighbour_with_the_presser_on() {
+        // Wedge of 14 wales, depth 4: courses 1–7 each start next to a needle holding a loop
+        // that they do not knit (wale w on needle w + 1); courses 0, 8 and 9 are full width.
+        let prog = program(&synthetic::short_row_wedge(14, 4));
+        let passes = firm_passes(&prog);
+        assert_eq!(passes.len(), 10);
+        let turn_tucks: Vec<Vec<i32>> = passes.iter().map(tucks).collect();
+        assert_eq!(
+            turn_tucks,
+            [
+                vec![],
+                vec![14],
+                vec![2],
+                vec![12],
+                vec![4],
+                vec![12],
+                vec![2],
+                vec![14],
+                vec![],
+                vec![]
+            ]
+        );
+        // Each turn's tuck opens its pass.
+        for p in &passes[1..8] {
+            assert_eq!(p.ops[0].0, NeedleOpKind::Tuck);
+        }
+        let presser: Vec<bool> = passes.iter().map(|p| p.presser).collect();
+        let mut want = vec![true; 10];
+        (want[0], want[8], want[9]) = (false, false, false);
+        assert_eq!(presser, want);
+        // Off by option.
+        let (p, mut v) = svr();
+        v.tuck_at_turns = false;
+        let plain = from_map(&synthetic::short_row_wedge(14, 4), &p, &v).unwrap();
+        assert!(firm_passes(&plain).iter().all(|p| tucks(p).is_empty()));
+    }
+
+    #[test]
+    fn new_needles_get_alternate_tucks_with_the_presser_on() {
+        // Course 1 widens the 4-wale start (needles 4..=7) to needles 1..=10.
+        let runs = [
+            (Direction::Right, 3, 6, 0),
+            (Direction::Left, 0, 9, 0),
+            (Direction::Right, 0, 9, 0),
+        ];
+        let prog = program(&synthetic::from_runs(10, &runs, |_, _| Yarn::Firm));
+        let report = validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+        assert!(report.warnings.is_empty(), "{:?}", report.warnings);
+        let passes = firm_passes(&prog);
+        // Every other new needle in pass order; the ones left get theirs in the next course.
+        assert_eq!(tucks(&passes[1]), vec![10, 8, 3, 1]);
+        assert_eq!(tucks(&passes[2]), vec![2, 9]);
+        assert!(passes[1].presser && passes[2].presser);
+        assert!(!passes[0].presser);
+    }
+
+    #[test]
+    fn parked_carriers_are_kicked_out_of_the_way() {
+        for map in [
+            synthetic::rectangle(12, 6, synthetic::birdseye),
+            synthetic::rectangle(12, 5, synthetic::stripes3),
+            synthetic::with_yarns(synthetic::short_row_wedge(16, 5), synthetic::birdseye),
+            synthetic::two_regions(12, 4),
+        ] {
+            let prog = program(&map);
+            let report = validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+            assert_eq!(
+                (report.parked_sweeps, report.misaligned_passes),
+                (0, 0),
+                "{}",
+                prog.to_text()
+            );
+            assert!(prog.to_text().contains("; kick: carrier"));
+        }
+    }
+
     #[test]
     fn each_course_is_one_pass_per_carrier_over_its_own_needles() {
         let map = synthetic::rectangle(8, 2, synthetic::birdseye);
         let prog = program(&map);
         // Course 0 (+): firm, then soft.
-        let course0: Vec<_> = garment_passes(&prog)[..2].to_vec();
+        let course0: Vec<_> = firm_and_soft_passes(&prog)[..2].to_vec();
         assert_eq!(course0[0].carriers, vec![3]);
         assert_eq!(course0[0].direction, Direction::Right);
         let knit_needles = |p: &CarriagePass| -> Vec<i32> {
