@@ -137,7 +137,7 @@ pub enum KnitoutError {
     #[diagnostic(transparent)]
     Map(#[from] StreamError),
 
-    #[error("the knitting map is {map_wales} wales wide but `{machine}` has {bed_needles} needles (knitout needles 1..={map_wales} plus a free needle each side)")]
+    #[error("the knitting map is {map_wales} wales wide but `{machine}` has {bed_needles} needles (knitout needles 2 onwards, with needles 0 and 1 free on the left and one on the right)")]
     #[diagnostic(help("choose a machine with a wider bed, or scale the design down"))]
     MapTooWide {
         machine: String,

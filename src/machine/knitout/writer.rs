@@ -2,8 +2,8 @@
 //! jacquard, one pass per yarn per course).
 //!
 //! Conventions of the programs written here (see `docs/machine-outputs.md`):
-//! - wale `w` of the knitting map is front-bed needle `f(w+1)` (needle 0 stays free for the DAT
-//!   stopping mark); `;;Position: Center` asks the back-end to centre the work on the bed;
+//! - wale `w` of the knitting map is front-bed needle `f(w+2)` (needles 0 and 1 stay free: the
+//!   DAT stopping mark, kicks at the left edge); `;;Position: Center` asks the back-end to centre the work on the bed;
 //! - the firm and soft yarns each have a carrier (`[machine.vbed]` of the profile), and each
 //!   yarn its stitch number (`x-stitch-number` before its passes);
 //! - the start, on the first course's needles: the waste carrier comes in on the hook, casts on
@@ -36,10 +36,15 @@ use crate::machine::stream::{course_yarns, long_float};
 
 // ---------------------------------------------------------------------------------------------
 
+/// The knitout needle of wale 0: needle 0 stays free (the DAT's stopping mark left of a
+/// course on needle 1) and needle 1 too, where a carrier parked at the left edge of the work
+/// is kicked or kicked back to.
+pub const FIRST_WALE_NEEDLE: i32 = 2;
+
 /// The knitout needle of wale `w`.
 pub fn wale_needle(wale: u32) -> i32 {
     // Wales fit the bed (checked), and beds have at most u16::MAX needles.
-    wale as i32 + 1
+    wale as i32 + FIRST_WALE_NEEDLE
 }
 
 /// Writes the knitting map as a knitout program for the V-bed `profile` with carriers from
@@ -51,7 +56,8 @@ pub fn from_map(
 ) -> Result<KnitoutProgram, KnitoutError> {
     let mut yarns = course_yarns(map)?;
     let absorbed = absorb_unholdable_pieces(map, &mut yarns);
-    if map.wales + 2 > u32::from(profile.needle_count) {
+    // Free needles 0 and 1 on the left, one on the right.
+    if map.wales + FIRST_WALE_NEEDLE as u32 + 1 > u32::from(profile.needle_count) {
         return Err(KnitoutError::MapTooWide {
             machine: profile.name.clone(),
             map_wales: map.wales,
@@ -61,7 +67,7 @@ pub fn from_map(
     let mut w = Writer {
         lines: Vec::new(),
         vbed,
-        live: vec![false; map.wales as usize + 2],
+        live: vec![false; map.wales as usize + FIRST_WALE_NEEDLE as usize + 1],
         active: Vec::new(),
         hooked: None,
         hook_knits: 0,
@@ -72,7 +78,7 @@ pub fn from_map(
         parked: Default::default(),
         course: None,
         region: map.course_order[0].yarn_region,
-        loop_region: vec![None; map.wales as usize + 2],
+        loop_region: vec![None; map.wales as usize + FIRST_WALE_NEEDLE as usize + 1],
         max_float: profile.max_float,
         max_needle: i32::from(profile.needle_count) - 1,
     };
@@ -131,6 +137,10 @@ pub fn from_map(
         .then_some(beyond_start);
         // Loops held outside the course: the fabric presser holds the work down.
         let held = (0..w.live.len() as i32).any(|n| w.live[n as usize] && (n < lo || n > hi));
+        // Each yarn's pass: carrier, the course's needles in pass order (own or not) from its
+        // first to its last own stitch, and the turn's tuck if it has the course's first
+        // stitch.
+        let mut passes: Vec<(u8, Vec<(i32, bool)>, Option<i32>)> = Vec::new();
         for yarn in pass_order(course_yarns, |y| w.active.contains(&vbed.carrier(y))) {
             let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
                 .zip(course_yarns)
@@ -144,15 +154,22 @@ pub fn from_map(
             else {
                 continue;
             };
-            // The yarn of the course's first stitch makes the turn's tuck.
             let tuck = if first == 0 { turn_tuck } else { None };
-            w.carrier_pass(
-                vbed.carrier(yarn),
-                run.direction,
-                &own[first..=last],
-                tuck,
-                held,
-            )?;
+            passes.push((vbed.carrier(yarn), own[first..=last].to_vec(), tuck));
+        }
+        // With both carriers in, take the order whose passes sweep over fewer parked carriers
+        // (each one is a kick); the order of the stitches of one needle does not change.
+        if passes.len() == 2 && passes.iter().all(|p| w.active.contains(&p.0)) {
+            let sweeps = |order: &[&(u8, Vec<(i32, bool)>, Option<i32>)]| {
+                w.predicted_sweeps(run.direction, order.iter().map(|p| (p.0, reach(&p.1, p.2))))
+            };
+            let (first, second) = (&passes[0], &passes[1]);
+            if sweeps(&[second, first]) < sweeps(&[first, second]) {
+                passes.swap(0, 1);
+            }
+        }
+        for (carrier, ops, tuck) in passes {
+            w.carrier_pass(carrier, run.direction, &ops, tuck, held)?;
         }
     }
     w.comment(" end: carriers out, waste rows, needles dropped".to_string());
@@ -217,6 +234,14 @@ fn absorb_unholdable_pieces(map: &KnittingMap, yarns: &mut [Vec<Yarn>]) -> Vec<S
         }
     }
     notes
+}
+
+/// The needles a pass acts on, in pass order, (first, last): its own stitches and the turn's
+/// tuck before them.
+fn reach(ops: &[(i32, bool)], turn_tuck: Option<i32>) -> (i32, i32) {
+    let own = ops.iter().filter(|o| o.1).map(|o| o.0);
+    let first = turn_tuck.or_else(|| own.clone().next()).unwrap_or(0);
+    (first, own.last().unwrap_or(first))
 }
 
 /// The order of a course's passes: firm first, except that carriers coming in on the
@@ -325,7 +350,7 @@ impl Writer<'_> {
             self.lines.push(Line::Header(k.to_string(), val));
         }
         self.comment(format!(
-            " knitd: carrier {} firm yarn, carrier {} soft yarn, carrier {} waste yarn, carrier {} draw thread; wale w on needle f(w+1)",
+            " knitd: carrier {} firm yarn, carrier {} soft yarn, carrier {} waste yarn, carrier {} draw thread; wale w on needle f(w+2)",
             v.firm_carrier, v.soft_carrier, v.waste_carrier, v.draw_carrier
         ));
     }
@@ -461,6 +486,7 @@ impl Writer<'_> {
                 Direction::Left => needles.iter().rev().copied().collect(),
                 Direction::Right => needles.to_vec(),
             };
+            self.align(c, d, order[0])?;
             for n in order {
                 self.op(NeedleOpKind::Knit, d, n, c)?;
             }
@@ -491,10 +517,26 @@ impl Writer<'_> {
             self.op(NeedleOpKind::Tuck, Direction::Left, n, waste)?;
         }
         let between: Vec<i32> = section.iter().rev().skip(1).step_by(2).copied().collect();
+        if let Some(&first) = between.last() {
+            self.align(waste, Direction::Right, first)?;
+        }
         for &n in between.iter().rev() {
             self.op(NeedleOpKind::Tuck, Direction::Right, n, waste)?;
         }
-        self.rows(waste, section, self.vbed.waste_start_courses, None)?;
+        // The first row leaves out the last needle: the carrier, stopped beyond the tucks at
+        // that needle, cannot come round it (the hook holds the yarn just right of it); the
+        // next row, rightward, knits it.
+        if let Some((_, inner)) = section.split_last() {
+            if let Some(&first) = inner.last() {
+                self.align(waste, Direction::Left, first)?;
+            }
+            for &n in inner.iter().rev() {
+                self.op(NeedleOpKind::Knit, Direction::Left, n, waste)?;
+            }
+            self.release_when_held();
+        }
+        let more_rows = self.vbed.waste_start_courses.saturating_sub(1);
+        self.rows(waste, section, more_rows, None)?;
         self.take_out(waste)?;
         for &(c, first_pass) in garment {
             self.comment(format!(
@@ -550,16 +592,7 @@ impl Writer<'_> {
         let Some(&(start, _)) = plan.first() else {
             return Ok(());
         };
-        if let Some(&pos) = self.position.get(&c) {
-            // Kickback: the carrier must start on the near side of its first needle.
-            let wrong_side = match d {
-                Direction::Right => pos > 2 * start,
-                Direction::Left => pos < 2 * start,
-            };
-            if wrong_side {
-                self.op(NeedleOpKind::Miss, d.reversed(), start, c)?;
-            }
-        }
+        self.align(c, d, start)?;
         // The presser holds the fabric down while loops are held or new loops are made, and
         // stays off while a yarn is on the inserting hook (the hook and the presser collide).
         let new_loops = plan.iter().any(|&(n, _)| !self.live[n as usize]);
@@ -641,6 +674,51 @@ impl Writer<'_> {
         };
         self.comment(format!(" kick: carrier {p} moves out of the way to f{n}"));
         self.op(NeedleOpKind::Miss, d, n, p)
+    }
+
+    /// How many times passes of `passes` (carrier, first and last needle in pass order, all
+    /// going `d`) would act over the slot of another parked carrier.
+    fn predicted_sweeps(
+        &self,
+        d: Direction,
+        passes: impl Iterator<Item = (u8, (i32, i32))>,
+    ) -> usize {
+        let mut parked = self.parked.clone();
+        let mut sweeps = 0;
+        for (c, (first, last)) in passes {
+            let (a, b) = (first.min(last), first.max(last));
+            sweeps += parked
+                .iter()
+                .filter(|&(&p, &s)| p != c && (a..=b).contains(&s))
+                .count();
+            parked.insert(c, parked_slot(last, d));
+        }
+        sweeps
+    }
+
+    /// Kickback: before a pass of carrier `c` going `d` from needle `start`, a carrier parked
+    /// on the far side of `start` (or on it) comes round with a miss the other way, which
+    /// leaves it parked beyond `start`.
+    fn align(&mut self, c: u8, d: Direction, start: i32) -> Result<(), KnitoutError> {
+        let Some(&slot) = self.parked.get(&c) else {
+            return Ok(());
+        };
+        let (mut at, step) = match d {
+            Direction::Right if slot >= start => (start.min(slot - 1), -1),
+            Direction::Left if slot <= start => (start.max(slot + 1), 1),
+            _ => return Ok(()),
+        };
+        // Not onto another parked carrier (that would sweep it): one needle further.
+        let taken: Vec<i32> = self
+            .parked
+            .iter()
+            .filter(|&(&q, _)| q != c)
+            .map(|(_, &t)| t)
+            .collect();
+        while taken.contains(&at) && at + step >= 1 && at + step <= self.max_needle {
+            at += step;
+        }
+        self.op(NeedleOpKind::Miss, d.reversed(), at, c)
     }
 
     /// `x-presser-mode on|off` when it changes.
@@ -782,7 +860,7 @@ mod tests {
     #[test]
     fn short_row_turns_tuck_on_the_held_neighbour_with_the_presser_on() {
         // Wedge of 14 wales, depth 4: courses 1–7 each start next to a needle holding a loop
-        // that they do not knit (wale w on needle w + 1); courses 0, 8 and 9 are full width.
+        // that they do not knit (wale w on needle w + 2); courses 0, 8 and 9 are full width.
         let prog = program(&synthetic::short_row_wedge(14, 4));
         let passes = firm_passes(&prog);
         assert_eq!(passes.len(), 10);
@@ -791,13 +869,13 @@ mod tests {
             turn_tucks,
             [
                 vec![],
-                vec![14],
-                vec![2],
-                vec![12],
-                vec![4],
-                vec![12],
-                vec![2],
-                vec![14],
+                vec![15],
+                vec![3],
+                vec![13],
+                vec![5],
+                vec![13],
+                vec![3],
+                vec![15],
                 vec![],
                 vec![]
             ]
@@ -819,7 +897,7 @@ mod tests {
 
     #[test]
     fn new_needles_get_alternate_tucks_with_the_presser_on() {
-        // Course 1 widens the 4-wale start (needles 4..=7) to needles 1..=10.
+        // Course 1 widens the 4-wale start (needles 5..=8) to needles 2..=11.
         let runs = [
             (Direction::Right, 3, 6, 0),
             (Direction::Left, 0, 9, 0),
@@ -830,14 +908,15 @@ mod tests {
         assert!(report.warnings.is_empty(), "{:?}", report.warnings);
         let passes = firm_passes(&prog);
         // Every other new needle in pass order; the ones left get theirs in the next course.
-        assert_eq!(tucks(&passes[1]), vec![10, 8, 3, 1]);
-        assert_eq!(tucks(&passes[2]), vec![2, 9]);
+        assert_eq!(tucks(&passes[1]), vec![11, 9, 4, 2]);
+        assert_eq!(tucks(&passes[2]), vec![3, 10]);
         assert!(passes[1].presser && passes[2].presser);
         assert!(!passes[0].presser);
     }
 
     #[test]
     fn parked_carriers_are_kicked_out_of_the_way() {
+        let mut kicks = 0;
         for map in [
             synthetic::rectangle(12, 6, synthetic::birdseye),
             synthetic::rectangle(12, 5, synthetic::stripes3),
@@ -852,16 +931,19 @@ mod tests {
                 "{}",
                 prog.to_text()
             );
-            assert!(prog.to_text().contains("; kick: carrier"));
+            kicks += prog.to_text().matches("; kick: carrier").count();
         }
+        // Choosing the order of each course's passes avoids most sweeps; kicks do the rest.
+        assert!(kicks > 0);
     }
 
     #[test]
     fn each_course_is_one_pass_per_carrier_over_its_own_needles() {
         let map = synthetic::rectangle(8, 2, synthetic::birdseye);
         let prog = program(&map);
-        // Course 0 (+): firm, then soft.
-        let course0: Vec<_> = firm_and_soft_passes(&prog)[..2].to_vec();
+        // Course 0 (+): a pass of each carrier.
+        let mut course0: Vec<_> = firm_and_soft_passes(&prog)[..2].to_vec();
+        course0.sort_by_key(|p| p.carriers.clone());
         assert_eq!(course0[0].carriers, vec![3]);
         assert_eq!(course0[0].direction, Direction::Right);
         let knit_needles = |p: &CarriagePass| -> Vec<i32> {
@@ -871,13 +953,13 @@ mod tests {
                 .map(|o| o.1.number)
                 .collect()
         };
-        assert_eq!(knit_needles(&course0[0]), vec![1, 3, 5, 7]);
+        assert_eq!(knit_needles(&course0[0]), vec![2, 4, 6, 8]);
         assert_eq!(course0[1].carriers, vec![4]);
-        assert_eq!(knit_needles(&course0[1]), vec![2, 4, 6, 8]);
+        assert_eq!(knit_needles(&course0[1]), vec![3, 5, 7, 9]);
         assert!(course0[1]
             .ops
             .iter()
-            .all(|o| o.1.number >= 2 && o.1.number <= 8));
+            .all(|o| o.1.number >= 3 && o.1.number <= 9));
     }
 
     #[test]
@@ -923,11 +1005,20 @@ mod tests {
                 Step::Yarn(_) => None,
             })
             .collect();
-        let waste: Vec<&CarriagePass> = passes.iter().take_while(|p| p.carriers == [w]).collect();
+        // (Kickbacks, passes of misses only, left out.)
+        let waste: Vec<&CarriagePass> = passes
+            .iter()
+            .take_while(|p| p.carriers == [w])
+            .filter(|p| p.ops.iter().any(|o| o.0 != NeedleOpKind::Miss))
+            .collect();
         assert!(waste[..2]
             .iter()
             .all(|p| p.ops.iter().all(|o| o.0 == NeedleOpKind::Tuck)));
-        assert_eq!(waste.len() as u32, 2 + v.waste_start_courses);
+        let rows = waste[2..]
+            .iter()
+            .filter(|p| p.ops.iter().any(|o| o.0 == NeedleOpKind::Knit))
+            .count();
+        assert_eq!(rows as u32, v.waste_start_courses);
         // The garment's first course knits every needle of the section: the draw-thread loops.
         let first = &garment_passes(&prog)[0];
         assert!(first.ops.iter().all(|o| o.0 == NeedleOpKind::Knit));
@@ -1051,7 +1142,7 @@ mod tests {
         // Both stitches of the spire are knitted by the firm carrier.
         let spire: Vec<u8> = garment_passes(&prog)
             .iter()
-            .filter(|p| p.ops.iter().any(|o| o.1.number == 8))
+            .filter(|p| p.ops.iter().any(|o| o.1.number == 9))
             .flat_map(|p| p.carriers.clone())
             .filter(|&c| c != v.waste_carrier)
             .collect();
