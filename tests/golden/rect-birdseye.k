@@ -7,26 +7,27 @@
 ;;Yarn-1: 1-40 red
 ;;Yarn-2: 1-40 white
 ;;Position: Center
-; knitd: carrier 3 firm yarn, carrier 4 soft yarn, carrier 1 waste yarn, carrier 2 draw thread; wale w on needle f(w+1)
-; start on f1..f16: waste section (carrier 1: alternate tucks, 10 rows), the garment carriers come in on it, draw thread (carrier 2)
+; knitd: carrier 3 firm yarn, carrier 4 soft yarn, carrier 1 waste yarn, carrier 2 draw thread; wale w on needle f(w+2)
+; start on f2..f17: waste section (carrier 1: alternate tucks, 10 rows), the garment carriers come in on it, draw thread (carrier 2)
 inhook 1
 x-stitch-number 70
-tuck - f16 1
-tuck - f14 1
-tuck - f12 1
-tuck - f10 1
-tuck - f8 1
-tuck - f6 1
-tuck - f4 1
-tuck - f2 1
-tuck + f1 1
-tuck + f3 1
-tuck + f5 1
-tuck + f7 1
-tuck + f9 1
-tuck + f11 1
-tuck + f13 1
-tuck + f15 1
+tuck - f17 1
+tuck - f15 1
+tuck - f13 1
+tuck - f11 1
+tuck - f9 1
+tuck - f7 1
+tuck - f5 1
+tuck - f3 1
+miss - f1 1
+tuck + f2 1
+tuck + f4 1
+tuck + f6 1
+tuck + f8 1
+tuck + f10 1
+tuck + f12 1
+tuck + f14 1
+tuck + f16 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -42,9 +43,7 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
 releasehook 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -60,6 +59,8 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
+knit - f17 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -75,8 +76,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -92,6 +91,8 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
+knit - f17 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -107,8 +108,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -124,6 +123,8 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
+knit - f17 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -139,8 +140,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -156,6 +155,8 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
+knit - f17 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -171,8 +172,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -188,10 +187,12 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
 outhook 1
 ; carrier 3 comes in on the waste section, ready for its first pass (+)
 inhook 3
 x-stitch-number 61
+knit - f17 3
 knit - f16 3
 knit - f15 3
 knit - f14 3
@@ -207,11 +208,11 @@ knit - f5 3
 knit - f4 3
 knit - f3 3
 knit - f2 3
-knit - f1 3
 releasehook 3
 ; carrier 4 comes in on the waste section, ready for its first pass (+)
 inhook 4
 x-stitch-number 55
+knit - f17 4
 knit - f16 4
 knit - f15 4
 knit - f14 4
@@ -227,11 +228,11 @@ knit - f5 4
 knit - f4 4
 knit - f3 4
 knit - f2 4
-knit - f1 4
 releasehook 4
 ; draw thread (carrier 2)
 inhook 2
 x-stitch-number 70
+knit - f17 2
 knit - f16 2
 knit - f15 2
 knit - f14 2
@@ -247,134 +248,134 @@ knit - f5 2
 knit - f4 2
 knit - f3 2
 knit - f2 2
-knit - f1 2
 releasehook 2
 outhook 2
 ; the garment: its first course knits on the draw-thread loops
 ; course 0 (+ wales 0..=15, yarn region 0)
-x-stitch-number 61
-knit + f1 3
-knit + f3 3
-knit + f5 3
-knit + f7 3
-knit + f9 3
-knit + f11 3
-knit + f13 3
-knit + f15 3
 x-stitch-number 55
-knit + f2 4
-knit + f4 4
-knit + f6 4
-knit + f8 4
-knit + f10 4
-knit + f12 4
-knit + f14 4
-knit + f16 4
+knit + f3 4
+knit + f5 4
+knit + f7 4
+knit + f9 4
+knit + f11 4
+knit + f13 4
+knit + f15 4
+knit + f17 4
+x-stitch-number 61
+knit + f2 3
+knit + f4 3
+knit + f6 3
+knit + f8 3
+knit + f10 3
+knit + f12 3
+knit + f14 3
+knit + f16 3
 ; course 1 (- wales 0..=15, yarn region 0)
-x-stitch-number 61
-miss + f16 3
-knit - f16 3
-knit - f14 3
-knit - f12 3
-knit - f10 3
-knit - f8 3
-knit - f6 3
-knit - f4 3
-knit - f2 3
 x-stitch-number 55
-knit - f15 4
-knit - f13 4
-knit - f11 4
-knit - f9 4
-knit - f7 4
-knit - f5 4
-knit - f3 4
-knit - f1 4
+knit - f16 4
+knit - f14 4
+knit - f12 4
+knit - f10 4
+knit - f8 4
+knit - f6 4
+knit - f4 4
+knit - f2 4
+miss + f18 3
+x-stitch-number 61
+knit - f17 3
+knit - f15 3
+knit - f13 3
+knit - f11 3
+knit - f9 3
+knit - f7 3
+knit - f5 3
+knit - f3 3
 ; course 2 (+ wales 0..=15, yarn region 0)
-x-stitch-number 61
-miss - f1 3
-knit + f1 3
-knit + f3 3
-knit + f5 3
-knit + f7 3
-knit + f9 3
-knit + f11 3
-knit + f13 3
-knit + f15 3
 x-stitch-number 55
-knit + f2 4
-knit + f4 4
-knit + f6 4
-knit + f8 4
-knit + f10 4
-knit + f12 4
-knit + f14 4
-knit + f16 4
+knit + f3 4
+knit + f5 4
+knit + f7 4
+knit + f9 4
+knit + f11 4
+knit + f13 4
+knit + f15 4
+knit + f17 4
+miss - f1 3
+x-stitch-number 61
+knit + f2 3
+knit + f4 3
+knit + f6 3
+knit + f8 3
+knit + f10 3
+knit + f12 3
+knit + f14 3
+knit + f16 3
 ; course 3 (- wales 0..=15, yarn region 0)
-x-stitch-number 61
-miss + f16 3
-knit - f16 3
-knit - f14 3
-knit - f12 3
-knit - f10 3
-knit - f8 3
-knit - f6 3
-knit - f4 3
-knit - f2 3
 x-stitch-number 55
-knit - f15 4
-knit - f13 4
-knit - f11 4
-knit - f9 4
-knit - f7 4
-knit - f5 4
-knit - f3 4
-knit - f1 4
+knit - f16 4
+knit - f14 4
+knit - f12 4
+knit - f10 4
+knit - f8 4
+knit - f6 4
+knit - f4 4
+knit - f2 4
+miss + f18 3
+x-stitch-number 61
+knit - f17 3
+knit - f15 3
+knit - f13 3
+knit - f11 3
+knit - f9 3
+knit - f7 3
+knit - f5 3
+knit - f3 3
 ; course 4 (+ wales 0..=15, yarn region 0)
-x-stitch-number 61
+x-stitch-number 55
+knit + f3 4
+knit + f5 4
+knit + f7 4
+knit + f9 4
+knit + f11 4
+knit + f13 4
+knit + f15 4
+knit + f17 4
 miss - f1 3
-knit + f1 3
-knit + f3 3
-knit + f5 3
-knit + f7 3
-knit + f9 3
-knit + f11 3
-knit + f13 3
-knit + f15 3
-x-stitch-number 55
-knit + f2 4
-knit + f4 4
-knit + f6 4
-knit + f8 4
-knit + f10 4
-knit + f12 4
-knit + f14 4
-knit + f16 4
-; course 5 (- wales 0..=15, yarn region 0)
 x-stitch-number 61
-miss + f16 3
-knit - f16 3
-knit - f14 3
-knit - f12 3
-knit - f10 3
-knit - f8 3
-knit - f6 3
-knit - f4 3
-knit - f2 3
+knit + f2 3
+knit + f4 3
+knit + f6 3
+knit + f8 3
+knit + f10 3
+knit + f12 3
+knit + f14 3
+knit + f16 3
+; course 5 (- wales 0..=15, yarn region 0)
 x-stitch-number 55
-knit - f15 4
-knit - f13 4
-knit - f11 4
-knit - f9 4
-knit - f7 4
-knit - f5 4
-knit - f3 4
-knit - f1 4
+knit - f16 4
+knit - f14 4
+knit - f12 4
+knit - f10 4
+knit - f8 4
+knit - f6 4
+knit - f4 4
+knit - f2 4
+miss + f18 3
+x-stitch-number 61
+knit - f17 3
+knit - f15 3
+knit - f13 3
+knit - f11 3
+knit - f9 3
+knit - f7 3
+knit - f5 3
+knit - f3 3
 ; end: carriers out, waste rows, needles dropped
 outhook 3
 outhook 4
 inhook 1
 x-stitch-number 70
+knit - f17 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -390,9 +391,7 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
 releasehook 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -408,6 +407,8 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
+knit - f17 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -423,8 +424,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -440,6 +439,8 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
+knit - f17 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -455,8 +456,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -472,6 +471,8 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
+knit - f17 1
 knit - f16 1
 knit - f15 1
 knit - f14 1
@@ -487,8 +488,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -504,8 +503,8 @@ knit + f13 1
 knit + f14 1
 knit + f15 1
 knit + f16 1
+knit + f17 1
 outhook 1
-drop f1
 drop f2
 drop f3
 drop f4
@@ -521,3 +520,4 @@ drop f13
 drop f14
 drop f15
 drop f16
+drop f17

@@ -7,214 +7,216 @@
 ;;Yarn-1: 1-40 red
 ;;Yarn-2: 1-40 white
 ;;Position: Center
-; knitd: carrier 3 firm yarn, carrier 4 soft yarn, carrier 1 waste yarn, carrier 2 draw thread; wale w on needle f(w+1)
-; start on f1..f6: waste section (carrier 1: alternate tucks, 10 rows), the garment carriers come in on it, draw thread (carrier 2)
+; knitd: carrier 3 firm yarn, carrier 4 soft yarn, carrier 1 waste yarn, carrier 2 draw thread; wale w on needle f(w+2)
+; start on f2..f7: waste section (carrier 1: alternate tucks, 10 rows), the garment carriers come in on it, draw thread (carrier 2)
 inhook 1
 x-stitch-number 70
-tuck - f6 1
-tuck - f4 1
-tuck - f2 1
-tuck + f1 1
-tuck + f3 1
-tuck + f5 1
+tuck - f7 1
+tuck - f5 1
+tuck - f3 1
+miss - f1 1
+tuck + f2 1
+tuck + f4 1
+tuck + f6 1
 knit - f6 1
 knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
 knit + f5 1
 knit + f6 1
+knit + f7 1
 releasehook 1
+knit - f7 1
 knit - f6 1
 knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
 knit + f5 1
 knit + f6 1
+knit + f7 1
+knit - f7 1
 knit - f6 1
 knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
 knit + f5 1
 knit + f6 1
+knit + f7 1
+knit - f7 1
 knit - f6 1
 knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
 knit + f5 1
 knit + f6 1
+knit + f7 1
+knit - f7 1
 knit - f6 1
 knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
 knit + f5 1
 knit + f6 1
+knit + f7 1
 outhook 1
 ; carrier 3 comes in on the waste section, ready for its first pass (+)
 inhook 3
 x-stitch-number 61
+knit - f7 3
 knit - f6 3
 knit - f5 3
 knit - f4 3
 knit - f3 3
 knit - f2 3
-knit - f1 3
-knit + f1 3
 knit + f2 3
 knit + f3 3
 knit + f4 3
 knit + f5 3
 knit + f6 3
+knit + f7 3
 releasehook 3
+knit - f7 3
 knit - f6 3
 knit - f5 3
 knit - f4 3
 knit - f3 3
 knit - f2 3
-knit - f1 3
 ; carrier 4 comes in on the waste section, ready for its first pass (+)
 inhook 4
 x-stitch-number 55
+knit - f7 4
 knit - f6 4
 knit - f5 4
 knit - f4 4
 knit - f3 4
 knit - f2 4
-knit - f1 4
-knit + f1 4
 knit + f2 4
 knit + f3 4
 knit + f4 4
 knit + f5 4
 knit + f6 4
+knit + f7 4
 releasehook 4
+knit - f7 4
 knit - f6 4
 knit - f5 4
 knit - f4 4
 knit - f3 4
 knit - f2 4
-knit - f1 4
 ; draw thread (carrier 2)
 inhook 2
 x-stitch-number 70
+knit - f7 2
 knit - f6 2
 knit - f5 2
 knit - f4 2
 knit - f3 2
 knit - f2 2
-knit - f1 2
-knit + f1 2
 knit + f2 2
 knit + f3 2
 knit + f4 2
 knit + f5 2
 knit + f6 2
+knit + f7 2
 releasehook 2
 outhook 2
 ; the garment: its first course knits on the draw-thread loops
 ; course 0 (+ wales 0..=5, yarn region 0)
-x-stitch-number 61
-knit + f1 3
-knit + f3 3
-knit + f5 3
 x-stitch-number 55
-knit + f2 4
-knit + f4 4
-knit + f6 4
+knit + f3 4
+knit + f5 4
+knit + f7 4
+x-stitch-number 61
+knit + f2 3
+knit + f4 3
+knit + f6 3
 ; course 1 (- wales 0..=5, yarn region 0)
-x-stitch-number 61
-miss + f6 3
-knit - f6 3
-knit - f4 3
-knit - f2 3
 x-stitch-number 55
-knit - f5 4
-knit - f3 4
-knit - f1 4
+knit - f6 4
+knit - f4 4
+knit - f2 4
+miss + f8 3
+x-stitch-number 61
+knit - f7 3
+knit - f5 3
+knit - f3 3
 ; course 2 (+ wales 0..=5, yarn region 0)
-x-stitch-number 61
-miss - f1 3
-knit + f1 3
-knit + f3 3
-knit + f5 3
 x-stitch-number 55
-knit + f2 4
-knit + f4 4
-knit + f6 4
+knit + f3 4
+knit + f5 4
+knit + f7 4
+miss - f1 3
+x-stitch-number 61
+knit + f2 3
+knit + f4 3
+knit + f6 3
 ; yarn region 1: the yarns of region 0 leave
 outhook 3
 outhook 4
 ; course 3 (+ wales 6..=11, yarn region 1)
 inhook 3
-x-stitch-number 61
-tuck - f12 3
-tuck - f8 3
-knit + f8 3
-tuck + f10 3
-knit + f12 3
+tuck - f13 3
+tuck - f9 3
+knit + f9 3
+tuck + f11 3
+knit + f13 3
 releasehook 3
 inhook 4
 x-stitch-number 55
-tuck - f11 4
-tuck - f7 4
-knit + f7 4
-tuck + f9 4
-knit + f11 4
+tuck - f12 4
+tuck - f8 4
+knit + f8 4
+tuck + f10 4
+knit + f12 4
 ; course 4 (- wales 6..=11, yarn region 1)
 x-stitch-number 61
-knit - f11 3
-knit - f9 3
-knit - f7 3
+knit - f12 3
+knit - f10 3
+knit - f8 3
 releasehook 4
+miss + f14 4
+x-presser-mode on
 x-stitch-number 55
-miss + f12 4
-knit - f12 4
-knit - f10 4
-knit - f8 4
+knit - f13 4
+knit - f11 4
+knit - f9 4
 ; course 5 (+ wales 6..=11, yarn region 1)
 x-stitch-number 61
-knit + f8 3
-knit + f10 3
-knit + f12 3
-x-stitch-number 55
+knit + f9 3
+knit + f11 3
+knit + f13 3
 miss - f7 4
-knit + f7 4
-knit + f9 4
-knit + f11 4
+x-stitch-number 55
+knit + f8 4
+knit + f10 4
+knit + f12 4
 ; end: carriers out, waste rows, needles dropped
 outhook 3
 outhook 4
 inhook 1
+x-presser-mode off
 x-stitch-number 70
+knit - f13 1
 knit - f12 1
 knit - f11 1
 knit - f10 1
@@ -226,9 +228,7 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
 releasehook 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -240,6 +240,8 @@ knit + f9 1
 knit + f10 1
 knit + f11 1
 knit + f12 1
+knit + f13 1
+knit - f13 1
 knit - f12 1
 knit - f11 1
 knit - f10 1
@@ -251,8 +253,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -264,6 +264,8 @@ knit + f9 1
 knit + f10 1
 knit + f11 1
 knit + f12 1
+knit + f13 1
+knit - f13 1
 knit - f12 1
 knit - f11 1
 knit - f10 1
@@ -275,8 +277,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -288,6 +288,8 @@ knit + f9 1
 knit + f10 1
 knit + f11 1
 knit + f12 1
+knit + f13 1
+knit - f13 1
 knit - f12 1
 knit - f11 1
 knit - f10 1
@@ -299,8 +301,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -312,8 +312,8 @@ knit + f9 1
 knit + f10 1
 knit + f11 1
 knit + f12 1
+knit + f13 1
 outhook 1
-drop f1
 drop f2
 drop f3
 drop f4
@@ -325,3 +325,4 @@ drop f9
 drop f10
 drop f11
 drop f12
+drop f13

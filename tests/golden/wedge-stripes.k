@@ -7,30 +7,31 @@
 ;;Yarn-1: 1-40 red
 ;;Yarn-2: 1-40 white
 ;;Position: Center
-; knitd: carrier 3 firm yarn, carrier 4 soft yarn, carrier 1 waste yarn, carrier 2 draw thread; wale w on needle f(w+1)
-; start on f1..f20: waste section (carrier 1: alternate tucks, 10 rows), the garment carriers come in on it, draw thread (carrier 2)
+; knitd: carrier 3 firm yarn, carrier 4 soft yarn, carrier 1 waste yarn, carrier 2 draw thread; wale w on needle f(w+2)
+; start on f2..f21: waste section (carrier 1: alternate tucks, 10 rows), the garment carriers come in on it, draw thread (carrier 2)
 inhook 1
 x-stitch-number 70
-tuck - f20 1
-tuck - f18 1
-tuck - f16 1
-tuck - f14 1
-tuck - f12 1
-tuck - f10 1
-tuck - f8 1
-tuck - f6 1
-tuck - f4 1
-tuck - f2 1
-tuck + f1 1
-tuck + f3 1
-tuck + f5 1
-tuck + f7 1
-tuck + f9 1
-tuck + f11 1
-tuck + f13 1
-tuck + f15 1
-tuck + f17 1
-tuck + f19 1
+tuck - f21 1
+tuck - f19 1
+tuck - f17 1
+tuck - f15 1
+tuck - f13 1
+tuck - f11 1
+tuck - f9 1
+tuck - f7 1
+tuck - f5 1
+tuck - f3 1
+miss - f1 1
+tuck + f2 1
+tuck + f4 1
+tuck + f6 1
+tuck + f8 1
+tuck + f10 1
+tuck + f12 1
+tuck + f14 1
+tuck + f16 1
+tuck + f18 1
+tuck + f20 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -50,9 +51,7 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
 releasehook 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -72,6 +71,8 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
+knit - f21 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -91,8 +92,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -112,6 +111,8 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
+knit - f21 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -131,8 +132,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -152,6 +151,8 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
+knit - f21 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -171,8 +172,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -192,6 +191,8 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
+knit - f21 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -211,8 +212,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -232,10 +231,12 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
 outhook 1
 ; carrier 3 comes in on the waste section, ready for its first pass (+)
 inhook 3
 x-stitch-number 61
+knit - f21 3
 knit - f20 3
 knit - f19 3
 knit - f18 3
@@ -255,11 +256,11 @@ knit - f5 3
 knit - f4 3
 knit - f3 3
 knit - f2 3
-knit - f1 3
 releasehook 3
 ; carrier 4 comes in on the waste section, ready for its first pass (+)
 inhook 4
 x-stitch-number 55
+knit - f21 4
 knit - f20 4
 knit - f19 4
 knit - f18 4
@@ -279,11 +280,11 @@ knit - f5 4
 knit - f4 4
 knit - f3 4
 knit - f2 4
-knit - f1 4
 releasehook 4
 ; draw thread (carrier 2)
 inhook 2
 x-stitch-number 70
+knit - f21 2
 knit - f20 2
 knit - f19 2
 knit - f18 2
@@ -303,271 +304,292 @@ knit - f5 2
 knit - f4 2
 knit - f3 2
 knit - f2 2
-knit - f1 2
 releasehook 2
 outhook 2
 ; the garment: its first course knits on the draw-thread loops
 ; course 0 (+ wales 0..=19, yarn region 0)
 x-stitch-number 61
-knit + f1 3
 knit + f2 3
 knit + f3 3
-knit + f7 3
+knit + f4 3
 knit + f8 3
 knit + f9 3
-knit + f13 3
+knit + f10 3
 knit + f14 3
 knit + f15 3
-knit + f19 3
+knit + f16 3
 knit + f20 3
+knit + f21 3
 x-stitch-number 55
-knit + f4 4
 knit + f5 4
 knit + f6 4
-knit + f10 4
+knit + f7 4
 knit + f11 4
 knit + f12 4
-knit + f16 4
+knit + f13 4
 knit + f17 4
 knit + f18 4
+knit + f19 4
 ; course 1 (- wales 1..=18, yarn region 0)
+; kick: carrier 4 moves out of the way to f21
+miss + f21 4
+x-presser-mode on
 x-stitch-number 61
-knit - f19 3
+tuck - f21 3
+knit - f20 3
+knit - f16 3
 knit - f15 3
 knit - f14 3
-knit - f13 3
+knit - f10 3
 knit - f9 3
 knit - f8 3
-knit - f7 3
+knit - f4 3
 knit - f3 3
-knit - f2 3
 x-stitch-number 55
+knit - f19 4
 knit - f18 4
 knit - f17 4
-knit - f16 4
+knit - f13 4
 knit - f12 4
 knit - f11 4
-knit - f10 4
+knit - f7 4
 knit - f6 4
 knit - f5 4
-knit - f4 4
 ; course 2 (+ wales 2..=17, yarn region 0)
-x-stitch-number 61
-knit + f3 3
-knit + f7 3
-knit + f8 3
-knit + f9 3
-knit + f13 3
-knit + f14 3
-knit + f15 3
-x-stitch-number 55
-knit + f4 4
 knit + f5 4
 knit + f6 4
-knit + f10 4
+knit + f7 4
 knit + f11 4
 knit + f12 4
-knit + f16 4
+knit + f13 4
 knit + f17 4
 knit + f18 4
-; course 3 (- wales 3..=16, yarn region 0)
+knit + f19 4
 x-stitch-number 61
+tuck + f3 3
+knit + f4 3
+knit + f8 3
+knit + f9 3
+knit + f10 3
+knit + f14 3
+knit + f15 3
+knit + f16 3
+; course 3 (- wales 3..=16, yarn region 0)
+knit - f16 3
 knit - f15 3
 knit - f14 3
-knit - f13 3
+knit - f10 3
 knit - f9 3
 knit - f8 3
-knit - f7 3
+; kick: carrier 3 moves out of the way to f5
+miss - f5 3
 x-stitch-number 55
+tuck - f19 4
+knit - f18 4
 knit - f17 4
-knit - f16 4
+knit - f13 4
 knit - f12 4
 knit - f11 4
-knit - f10 4
+knit - f7 4
 knit - f6 4
 knit - f5 4
-knit - f4 4
 ; course 4 (+ wales 4..=15, yarn region 0)
-x-stitch-number 61
-knit + f7 3
-knit + f8 3
-knit + f9 3
-knit + f13 3
-knit + f14 3
-knit + f15 3
-x-stitch-number 55
-knit + f5 4
+tuck + f5 4
 knit + f6 4
-knit + f10 4
+knit + f7 4
 knit + f11 4
 knit + f12 4
-knit + f16 4
+knit + f13 4
+knit + f17 4
+x-stitch-number 61
+knit + f8 3
+knit + f9 3
+knit + f10 3
+knit + f14 3
+knit + f15 3
+knit + f16 3
 ; course 5 (- wales 5..=14, yarn region 0)
-x-stitch-number 61
-knit - f15 3
-knit - f14 3
-knit - f13 3
-knit - f9 3
-knit - f8 3
-knit - f7 3
 x-stitch-number 55
+knit - f13 4
 knit - f12 4
 knit - f11 4
-knit - f10 4
-knit - f6 4
+knit - f7 4
+miss + f18 3
+x-stitch-number 61
+tuck - f17 3
+knit - f16 3
+knit - f15 3
+knit - f14 3
+knit - f10 3
+knit - f9 3
+knit - f8 3
 ; course 6 (+ wales 6..=13, yarn region 0)
-x-stitch-number 61
-knit + f7 3
+miss - f5 3
+tuck + f7 3
 knit + f8 3
 knit + f9 3
-knit + f13 3
-knit + f14 3
-x-stitch-number 55
-knit + f10 4
-knit + f11 4
-knit + f12 4
-; course 7 (- wales 5..=14, yarn region 0)
-x-stitch-number 61
-miss + f15 3
-knit - f15 3
-knit - f14 3
-knit - f13 3
-knit - f9 3
-knit - f8 3
-knit - f7 3
-x-stitch-number 55
-knit - f12 4
-knit - f11 4
-knit - f10 4
-knit - f6 4
-; course 8 (+ wales 4..=15, yarn region 0)
-x-stitch-number 61
-knit + f7 3
-knit + f8 3
-knit + f9 3
-knit + f13 3
+knit + f10 3
 knit + f14 3
 knit + f15 3
 x-stitch-number 55
-miss - f5 4
-knit + f5 4
-knit + f6 4
-knit + f10 4
 knit + f11 4
 knit + f12 4
-knit + f16 4
+knit + f13 4
+; course 7 (- wales 5..=14, yarn region 0)
+knit - f13 4
+knit - f12 4
+knit - f11 4
+knit - f7 4
+miss + f17 3
+x-stitch-number 61
+tuck - f17 3
+knit - f16 3
+knit - f15 3
+knit - f14 3
+knit - f10 3
+knit - f9 3
+knit - f8 3
+; course 8 (+ wales 4..=15, yarn region 0)
+knit + f8 3
+knit + f9 3
+knit + f10 3
+knit + f14 3
+knit + f15 3
+knit + f16 3
+; kick: carrier 3 moves out of the way to f18
+miss + f18 3
+miss - f5 4
+x-stitch-number 55
+tuck + f5 4
+knit + f6 4
+knit + f7 4
+knit + f11 4
+knit + f12 4
+knit + f13 4
+knit + f17 4
 ; course 9 (- wales 3..=16, yarn region 0)
 x-stitch-number 61
+knit - f16 3
 knit - f15 3
 knit - f14 3
-knit - f13 3
+knit - f10 3
 knit - f9 3
 knit - f8 3
-knit - f7 3
+; kick: carrier 3 moves out of the way to f5
+miss - f5 3
+miss + f19 4
 x-stitch-number 55
-miss + f17 4
-knit - f17 4
-knit - f16 4
-knit - f12 4
-knit - f11 4
-knit - f10 4
-knit - f6 4
-knit - f5 4
-knit - f4 4
-; course 10 (+ wales 2..=17, yarn region 0)
-x-stitch-number 61
-miss - f3 3
-knit + f3 3
-knit + f7 3
-knit + f8 3
-knit + f9 3
-knit + f13 3
-knit + f14 3
-knit + f15 3
-x-stitch-number 55
-knit + f4 4
-knit + f5 4
-knit + f6 4
-knit + f10 4
-knit + f11 4
-knit + f12 4
-knit + f16 4
-knit + f17 4
-knit + f18 4
-; course 11 (- wales 1..=18, yarn region 0)
-x-stitch-number 61
-miss + f19 3
-knit - f19 3
-knit - f15 3
-knit - f14 3
-knit - f13 3
-knit - f9 3
-knit - f8 3
-knit - f7 3
-knit - f3 3
-knit - f2 3
-x-stitch-number 55
+tuck - f19 4
 knit - f18 4
 knit - f17 4
-knit - f16 4
+knit - f13 4
 knit - f12 4
 knit - f11 4
-knit - f10 4
+knit - f7 4
 knit - f6 4
 knit - f5 4
-knit - f4 4
-; course 12 (+ wales 0..=19, yarn region 0)
+; course 10 (+ wales 2..=17, yarn region 0)
+knit + f5 4
+knit + f6 4
+knit + f7 4
+knit + f11 4
+knit + f12 4
+knit + f13 4
+knit + f17 4
+knit + f18 4
+knit + f19 4
+miss - f3 3
 x-stitch-number 61
+tuck + f3 3
+knit + f4 3
+knit + f8 3
+knit + f9 3
+knit + f10 3
+knit + f14 3
+knit + f15 3
+knit + f16 3
+; course 11 (- wales 1..=18, yarn region 0)
+; kick: carrier 4 moves out of the way to f21
+miss + f21 4
+miss + f21 3
+tuck - f21 3
+knit - f20 3
+knit - f16 3
+knit - f15 3
+knit - f14 3
+knit - f10 3
+knit - f9 3
+knit - f8 3
+knit - f4 3
+knit - f3 3
+x-stitch-number 55
+knit - f19 4
+knit - f18 4
+knit - f17 4
+knit - f13 4
+knit - f12 4
+knit - f11 4
+knit - f7 4
+knit - f6 4
+knit - f5 4
+; course 12 (+ wales 0..=19, yarn region 0)
+; kick: carrier 4 moves out of the way to f1
+miss - f1 4
 miss - f1 3
-knit + f1 3
+x-presser-mode off
+x-stitch-number 61
 knit + f2 3
 knit + f3 3
-knit + f7 3
+knit + f4 3
 knit + f8 3
 knit + f9 3
-knit + f13 3
+knit + f10 3
 knit + f14 3
 knit + f15 3
-knit + f19 3
+knit + f16 3
 knit + f20 3
+knit + f21 3
 x-stitch-number 55
-knit + f4 4
 knit + f5 4
 knit + f6 4
-knit + f10 4
+knit + f7 4
 knit + f11 4
 knit + f12 4
-knit + f16 4
+knit + f13 4
 knit + f17 4
 knit + f18 4
+knit + f19 4
 ; course 13 (- wales 0..=19, yarn region 0)
+; kick: carrier 4 moves out of the way to f21
+miss + f21 4
 x-stitch-number 61
+knit - f21 3
 knit - f20 3
-knit - f19 3
+knit - f16 3
 knit - f15 3
 knit - f14 3
-knit - f13 3
+knit - f10 3
 knit - f9 3
 knit - f8 3
-knit - f7 3
+knit - f4 3
 knit - f3 3
 knit - f2 3
-knit - f1 3
 x-stitch-number 55
+knit - f19 4
 knit - f18 4
 knit - f17 4
-knit - f16 4
+knit - f13 4
 knit - f12 4
 knit - f11 4
-knit - f10 4
+knit - f7 4
 knit - f6 4
 knit - f5 4
-knit - f4 4
 ; end: carriers out, waste rows, needles dropped
 outhook 3
 outhook 4
 inhook 1
 x-stitch-number 70
+knit - f21 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -587,9 +609,7 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
 releasehook 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -609,6 +629,8 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
+knit - f21 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -628,8 +650,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -649,6 +669,8 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
+knit - f21 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -668,8 +690,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -689,6 +709,8 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
+knit - f21 1
 knit - f20 1
 knit - f19 1
 knit - f18 1
@@ -708,8 +730,6 @@ knit - f5 1
 knit - f4 1
 knit - f3 1
 knit - f2 1
-knit - f1 1
-knit + f1 1
 knit + f2 1
 knit + f3 1
 knit + f4 1
@@ -729,8 +749,8 @@ knit + f17 1
 knit + f18 1
 knit + f19 1
 knit + f20 1
+knit + f21 1
 outhook 1
-drop f1
 drop f2
 drop f3
 drop f4
@@ -750,3 +770,4 @@ drop f17
 drop f18
 drop f19
 drop f20
+drop f21

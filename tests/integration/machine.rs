@@ -240,8 +240,48 @@ knitd_test!(bundled_examples_give_valid_streams_knitout_and_dat, |dir| {
         check_dat(example, &program);
         run_knitout_vm(dir, example, &text);
         check_decoded_dat(dir, example, &program);
+        let counts = assert_technician_counts(example, &program, svr.max_float);
+        if example != "sheet" {
+            // Every bundled design but the flat sheet has short rows.
+            assert!(counts.turns > 0, "{example}: {counts:?}");
+        }
     }
 });
+
+knitd_test!(
+    triple_peak_with_a_soft_region_knits_as_a_technician_would,
+    |dir| {
+        // The triple-peak with a soft disc over its middle (issue 11 §4): soft stitches on held
+        // short rows, several yarn regions.
+        let root = crate::util::repo_root();
+        let text = std::fs::read_to_string(root.join("examples/triple-peak/design.toml")).unwrap();
+        let bundle = dir.join("soft-triple-peak");
+        std::fs::create_dir_all(&bundle).unwrap();
+        std::fs::write(
+        bundle.join("design.toml"),
+        format!(
+            "{text}\n[[material.region]]\nlevel = 2\nsphere = {{ center = [0.0, 0.0, 15.0], radius_mm = 35.0 }}\n"
+        ),
+    )
+    .unwrap();
+        let config = knitd::pipeline::PlanConfig::bundled().unwrap();
+        let design = knitd::design::load(&bundle).unwrap();
+        let plan = knitd::pipeline::plan(&design, &config, &knitd::progress::NoProgress).unwrap();
+        let map = &plan.surface.map;
+        let levels: std::collections::BTreeSet<u8> = map.stitches.iter().map(|s| s.level).collect();
+        assert!(levels.contains(&2) && levels.len() > 1, "{levels:?}");
+        let (svr, v) = vbed();
+        let program = knitout::from_map(map, &svr, &v).unwrap();
+        let text = program.to_text();
+        let report = knitout::validate(&program, svr.max_float).unwrap();
+        assert!(report.warnings.is_empty(), "{:?}", report.warnings);
+        check_dat("soft-triple-peak", &program);
+        run_knitout_vm(dir, "soft-triple-peak", &text);
+        check_decoded_dat(dir, "soft-triple-peak", &program);
+        let counts = assert_technician_counts("soft-triple-peak", &program, svr.max_float);
+        assert!(counts.turns > 0, "{counts:?}");
+    }
+);
 
 #[test]
 fn short_rows_hold_needles_and_the_sheet_says_so() {
@@ -307,9 +347,21 @@ fn dat_round_trips_and_decodes_to_the_knitout_it_came_from() {
         let bytes = shima::write_dat(&parsed).unwrap();
         let img = DatImage::from_bytes(&bytes).unwrap();
         assert_eq!(img.to_bytes(), bytes, "{name}: every pixel round-trips");
+        // Needle slots 0 ..= the highest needle + 1 (a stopping mark beyond it); the map's
+        // wales start at needle 2, and a kick may go one needle beyond its last.
+        let highest = knitout::steps(&parsed)
+            .unwrap()
+            .iter()
+            .filter_map(|s| match s {
+                knitout::Step::Pass(p) => p.ops.iter().map(|o| o.1.number).max(),
+                knitout::Step::Yarn(_) => None,
+            })
+            .max()
+            .unwrap();
+        assert!(highest >= knitout::wale_needle(map.wales - 1), "{name}");
         assert_eq!(
             usize::from(img.width),
-            2 * 55 + map.wales as usize + 2,
+            2 * 55 + highest as usize + 2,
             "{name}: width = margins + needle slots"
         );
         let courses = shima::decode_courses(&img).unwrap();
@@ -448,6 +500,10 @@ knitd_test!(
             let warnings = run_knitout_vm(dir, name, &text);
             assert!(warnings.is_empty(), "{name}: {warnings:?}");
             check_decoded_dat(dir, name, &program);
+            let counts = assert_technician_counts(name, &program, svr.max_float);
+            if name == "wedge-stripes" {
+                assert!(counts.turns > 0, "{counts:?}");
+            }
         }
     }
 );
@@ -485,3 +541,160 @@ knitd_test!(outputs_are_written_for_the_targets_asked, |dir| {
     let dat = std::fs::read(dir.join("program.dat")).unwrap();
     assert!(DatImage::from_bytes(&dat).is_ok());
 });
+
+/// What a V-bed technician checks on a program (issue 11 §4), counted from the program text
+/// and its DAT rather than from the writer's bookkeeping.
+#[derive(Debug, Default, PartialEq)]
+struct TechnicianCounts {
+    /// Short-row turns: courses whose neighbour needle beyond their start holds a loop of
+    /// their own yarn region that they do not knit.
+    turns: usize,
+    turns_without_tuck: usize,
+    /// Passes acting over the slot of another parked carrier (knitd's validator).
+    parked_sweeps: usize,
+    /// DAT courses with a releasehook (R15 = 90) that are carriage moves (R5 = 2).
+    releasehooks_on_carriage_moves: usize,
+    /// Needles that got their first loop from a tuck right next on the bed to another needle
+    /// getting its first loop in the same pass (a bare cast-on, nothing to pull against).
+    adjacent_new_tucks: usize,
+    /// Passes making loops on empty needles with the presser off while no yarn is on the hook.
+    new_loops_without_presser: usize,
+}
+
+/// A `; course N (D wales a..=b, yarn region r)` comment of knitd's program: direction,
+/// first and last needle, region.
+fn course_comment(c: &str) -> Option<(Direction, i32, i32, u32)> {
+    let rest = c.strip_prefix(" course ")?;
+    let (_, rest) = rest.split_once(" (")?;
+    let mut words = rest.trim_end_matches(')').split_whitespace();
+    let d = match words.next()? {
+        "+" => Direction::Right,
+        "-" => Direction::Left,
+        _ => return None,
+    };
+    words.next()?; // "wales"
+    let (a, b) = words.next()?.trim_end_matches(',').split_once("..=")?;
+    let r = words.last()?.parse().ok()?;
+    let needle = |w: &str| w.parse::<u32>().ok().map(knitout::wale_needle);
+    Some((d, needle(a)?, needle(b)?, r))
+}
+
+fn technician_counts(program: &KnitoutProgram, max_float: u32) -> TechnicianCounts {
+    use knitd::machine::knitout::{Line, NeedleOpKind, Step, YarnOp};
+    use knitd::machine::shima::layout::bar;
+    use std::collections::{BTreeMap, BTreeSet};
+    let mut counts = TechnicianCounts {
+        parked_sweeps: knitout::validate(program, max_float).unwrap().parked_sweeps,
+        ..Default::default()
+    };
+    // Turns: walk the lines, tracking which region made each needle's loop.
+    let mut loops: BTreeMap<i32, Option<u32>> = BTreeMap::new();
+    let mut course: Option<(u32, i32, bool)> = None; // region, turn needle, tucked
+    let finish = |course: &mut Option<(u32, i32, bool)>, counts: &mut TechnicianCounts| {
+        if let Some((_, _, tucked)) = course.take() {
+            counts.turns += 1;
+            counts.turns_without_tuck += usize::from(!tucked);
+        }
+    };
+    let mut region = None;
+    for line in &program.lines {
+        match line {
+            Line::Comment(c) => {
+                if let Some((d, lo, hi, r)) = course_comment(c) {
+                    finish(&mut course, &mut counts);
+                    region = Some(r);
+                    let m = if d == Direction::Right {
+                        lo - 1
+                    } else {
+                        hi + 1
+                    };
+                    if loops.get(&m) == Some(&Some(r)) {
+                        course = Some((r, m, false));
+                    }
+                } else if !c.starts_with(" kick") {
+                    finish(&mut course, &mut counts);
+                    region = None;
+                }
+            }
+            Line::Needle { kind, needle, .. } => match kind {
+                NeedleOpKind::Knit | NeedleOpKind::Tuck => {
+                    if let Some((_, m, tucked)) = course.as_mut() {
+                        *tucked |= *kind == NeedleOpKind::Tuck && needle.number == *m;
+                    }
+                    loops.insert(needle.number, region);
+                }
+                NeedleOpKind::Drop => {
+                    loops.remove(&needle.number);
+                }
+                NeedleOpKind::Miss => {}
+            },
+            _ => {}
+        }
+    }
+    finish(&mut course, &mut counts);
+    // New loops: pass by pass.
+    let mut live: BTreeSet<i32> = BTreeSet::new();
+    let mut hook = false;
+    for step in knitout::steps(program).unwrap() {
+        match step {
+            Step::Yarn(YarnOp::Inhook(_)) => hook = true,
+            Step::Yarn(YarnOp::Releasehook(_)) => hook = false,
+            Step::Yarn(_) => {}
+            Step::Pass(p) => {
+                let new: Vec<i32> = p
+                    .ops
+                    .iter()
+                    .filter(|o| o.0 == NeedleOpKind::Tuck && !live.contains(&o.1.number))
+                    .map(|o| o.1.number)
+                    .collect();
+                counts.adjacent_new_tucks +=
+                    new.iter().filter(|&&n| new.contains(&(n + 1))).count();
+                if !new.is_empty() && !p.presser && !hook {
+                    counts.new_loops_without_presser += 1;
+                }
+                for o in &p.ops {
+                    match o.0 {
+                        NeedleOpKind::Knit | NeedleOpKind::Tuck => {
+                            live.insert(o.1.number);
+                        }
+                        NeedleOpKind::Drop => {
+                            live.remove(&o.1.number);
+                        }
+                        NeedleOpKind::Miss => {}
+                    }
+                }
+            }
+        }
+    }
+    let img = DatImage::from_bytes(&shima::write_dat(program).unwrap()).unwrap();
+    counts.releasehooks_on_carriage_moves = shima::decode_courses(&img)
+        .unwrap()
+        .iter()
+        .filter(|c| c.r(bar::HOOK) == bar::RELEASEHOOK && c.r(bar::CARRIAGE_MOVE) == bar::MOVE)
+        .count();
+    counts
+}
+
+/// The counts every program must have: no turn without a tuck, no sweep over a parked
+/// carrier, no releasehook on a carriage move, no bare cast-on of adjacent empty needles, no
+/// new loops without the presser (unless a yarn is on the hook).
+fn assert_technician_counts(
+    name: &str,
+    program: &KnitoutProgram,
+    max_float: u32,
+) -> TechnicianCounts {
+    let counts = technician_counts(program, max_float);
+    eprintln!("{name}: {counts:?}");
+    assert_eq!(
+        (
+            counts.turns_without_tuck,
+            counts.parked_sweeps,
+            counts.releasehooks_on_carriage_moves,
+            counts.adjacent_new_tucks,
+            counts.new_loops_without_presser
+        ),
+        (0, 0, 0, 0, 0),
+        "{name}: {counts:?}"
+    );
+    counts
+}

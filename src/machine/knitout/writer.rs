@@ -16,11 +16,17 @@
 //!   when the program needs the hook free sooner (another carrier comes in, a pass would reach
 //!   the hook, the yarn leaves), it is released early, never before the yarn has knitted
 //!   [`MIN_LOOPS_BEFORE_RELEASE`] loops: a map that would need that is refused;
-//! - each course: one pass per carrier (firm first; carriers coming in go last, the one with
-//!   more stitches first) in the course's direction over that
+//! - each course: one pass per carrier (carriers coming in go last, the one with more stitches
+//!   first; otherwise the order that sweeps fewer parked carriers, firm first when equal) in
+//!   the course's direction over that
 //!   carrier's stitches only (the other carrier's needles are passed without an operation); a
 //!   needle that never held a loop gets a tuck instead of a knit; a carrier on the wrong side
 //!   of its first needle gets a kickback (a miss the other way, a pass of its own) first;
+//! - short-row turns: a tuck on the held needle beyond the course's start (`tuck_at_turns`);
+//!   new needles get alternate-needle tucks; `x-presser-mode on` while loops are held or new
+//!   loops are made (off while a yarn is on the hook); a carrier parked where another carrier's
+//!   pass acts is kicked out of the way first (the DAT's model: a carrier stops one needle
+//!   beyond its last operation);
 //! - a carrier entering after the start (a new yarn region) comes in with `inhook` (the
 //!   yarn-inserting hook must start leftward: a rightward first pass is preceded by leftward
 //!   tucks); it leaves with `outhook` at the end of its yarn region;
@@ -686,6 +692,18 @@ impl Writer<'_> {
         let mut parked = self.parked.clone();
         let mut sweeps = 0;
         for (c, (first, last)) in passes {
+            // Its kickback first, if it is parked on the wrong side (see `align`).
+            if let Some(&slot) = parked.get(&c) {
+                let kickback = match d {
+                    Direction::Right if slot >= first => Some(first.min(slot - 1)),
+                    Direction::Left if slot <= first => Some(first.max(slot + 1)),
+                    _ => None,
+                };
+                if let Some(at) = kickback {
+                    sweeps += parked.iter().filter(|&(&p, &s)| p != c && s == at).count();
+                    parked.insert(c, parked_slot(at, d.reversed()));
+                }
+            }
             let (a, b) = (first.min(last), first.max(last));
             sweeps += parked
                 .iter()
