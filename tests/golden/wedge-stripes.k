@@ -424,18 +424,22 @@ knit - f10 3
 knit - f9 3
 knit - f8 3
 ; course 6 (+ wales 6..=13, yarn region 0)
-miss - f5 3
+x-stitch-number 55
+knit + f11 4
+knit + f12 4
+knit + f13 4
+; kick: carrier 4 moves out of the way to f15
+miss + f15 4
+miss - f6 3
+x-stitch-number 61
 tuck + f7 3
 knit + f8 3
 knit + f9 3
 knit + f10 3
 knit + f14 3
 knit + f15 3
-x-stitch-number 55
-knit + f11 4
-knit + f12 4
-knit + f13 4
 ; course 7 (- wales 5..=14, yarn region 0)
+x-stitch-number 55
 knit - f13 4
 knit - f12 4
 knit - f11 4

@@ -250,6 +250,10 @@ fn reach(ops: &[(i32, bool)], turn_tuck: Option<i32>) -> (i32, i32) {
     (first, own.last().unwrap_or(first))
 }
 
+/// The weight of a predicted kickback onto another parked carrier against a sweep of a pass
+/// (which a kick removes) when a course's pass order is chosen.
+const UNKICKABLE: usize = 1000;
+
 /// The order of a course's passes: firm first, except that carriers coming in on the
 /// yarn-inserting hook in this course go after the carriers already in, the one with more
 /// stitches in the course first: each yarn on the hook then knits as many loops as it can
@@ -700,7 +704,10 @@ impl Writer<'_> {
                     _ => None,
                 };
                 if let Some(at) = kickback {
-                    sweeps += parked.iter().filter(|&(&p, &s)| p != c && s == at).count();
+                    // A kickback onto another carrier cannot be kicked away (it is at the edge
+                    // of the work): far worse than a sweep a kick removes.
+                    sweeps +=
+                        UNKICKABLE * parked.iter().filter(|&(&p, &s)| p != c && s == at).count();
                     parked.insert(c, parked_slot(at, d.reversed()));
                 }
             }
