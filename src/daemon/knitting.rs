@@ -72,6 +72,14 @@ pub enum DaemonEvent {
         machine: String,
         event: KnitEvent,
     },
+    /// A planning job started a stage or got further in it (throttled): e.g. stage
+    /// "simulate iteration 2 of at most 12", `done` of `total` body poses.
+    Progress {
+        job_id: String,
+        stage: String,
+        done: u64,
+        total: u64,
+    },
     /// A DAT file reached the share (or failed to, and waits in the spool).
     Delivery {
         job_id: String,
@@ -530,6 +538,19 @@ impl MachineHub {
                 });
                 Ok(())
             }
+            (OperatorCommand::Cancel, JobState::Queued | JobState::Planning) => {
+                // A queued job is never taken now; a planning one's planner sees the state
+                // through `Progress::cancelled` and stops (the inverse design between two
+                // simulation steps), and nothing it made is published.
+                let from = [JobState::Queued, JobState::Planning];
+                if self.store.transition(job_id, &from, JobState::Cancelled)? {
+                    self.publish(DaemonEvent::Job {
+                        job_id: job_id.to_string(),
+                        state: JobState::Cancelled,
+                    });
+                }
+                Ok(())
+            }
             (OperatorCommand::Resume | OperatorCommand::ConfirmResume, JobState::Interrupted) => {
                 let machine = job.machine.ok_or_else(|| DaemonError::NotRunning {
                     id: job_id.to_string(),
@@ -809,6 +830,30 @@ mod tests {
             );
         }
         assert!(saw_finished);
+    }
+
+    #[tokio::test]
+    async fn a_planning_job_is_cancelled_through_the_store() {
+        let (_tmp, store, hub, mut rx) = setup(2);
+        store.set_state("j-1", JobState::Planning).unwrap();
+        hub.command("j-1", OperatorCommand::Cancel).await.unwrap();
+        assert_eq!(store.job("j-1").unwrap().state, JobState::Cancelled);
+        assert_eq!(
+            rx.recv().await.unwrap(),
+            DaemonEvent::Job {
+                job_id: "j-1".into(),
+                state: JobState::Cancelled
+            }
+        );
+        // A cancelled or finished job cannot be cancelled (again).
+        hub.command("j-1", OperatorCommand::Cancel)
+            .await
+            .unwrap_err();
+        store.set_state("j-1", JobState::Done).unwrap();
+        hub.command("j-1", OperatorCommand::Cancel)
+            .await
+            .unwrap_err();
+        assert_eq!(store.job("j-1").unwrap().state, JobState::Done);
     }
 
     #[tokio::test]

@@ -9,11 +9,14 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use tokio::sync::broadcast;
+
 use crate::progress::Progress;
 
 use super::error::DaemonError;
+use super::knitting::DaemonEvent;
 use super::spool;
-use super::store::{Job, Store};
+use super::store::{Job, JobState, Store};
 
 /// What a successful plan produced (paths inside the output folder it was given).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -60,11 +63,17 @@ pub trait Planner: Send + Sync + 'static {
     ) -> Result<PlanOutcome, PlanFailure>;
 }
 
-/// Writes pipeline progress into the job store (throttled: `advance` is called very often).
+/// Writes pipeline progress into the job store and onto the event stream (throttled: `advance`
+/// is called very often), and tells the pipeline when the job was cancelled.
 pub struct StoreProgress {
     store: Arc<Store>,
     job_id: String,
     last_write: Mutex<Option<Instant>>,
+    events: Option<broadcast::Sender<DaemonEvent>>,
+    /// The current stage's name and total, for the events.
+    stage: Mutex<(String, u64)>,
+    /// When the store was last asked whether the job was cancelled, and the answer.
+    cancel_check: Mutex<(Option<Instant>, bool)>,
 }
 
 impl StoreProgress {
@@ -75,6 +84,28 @@ impl StoreProgress {
             store,
             job_id: job_id.to_string(),
             last_write: Mutex::new(None),
+            events: None,
+            stage: Mutex::new((String::new(), 0)),
+            cancel_check: Mutex::new((None, false)),
+        }
+    }
+
+    /// Also publishes `DaemonEvent::Progress` on `events`.
+    pub fn with_events(mut self, events: broadcast::Sender<DaemonEvent>) -> StoreProgress {
+        self.events = Some(events);
+        self
+    }
+
+    fn publish(&self, done: u64) {
+        if let Some(events) = &self.events {
+            let (stage, total) = self.stage.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            // No subscriber is normal.
+            let _ = events.send(DaemonEvent::Progress {
+                job_id: self.job_id.clone(),
+                stage,
+                done,
+                total,
+            });
         }
     }
 
@@ -90,6 +121,8 @@ impl Progress for StoreProgress {
         tracing::info!(job = %self.job_id, stage = name, total, "stage started");
         self.log_err(self.store.set_stage(&self.job_id, name, 0, total));
         *self.last_write.lock().unwrap_or_else(|p| p.into_inner()) = Some(Instant::now());
+        *self.stage.lock().unwrap_or_else(|p| p.into_inner()) = (name.to_string(), total);
+        self.publish(0);
     }
 
     fn advance(&self, done: u64) {
@@ -100,6 +133,20 @@ impl Progress for StoreProgress {
         *last = Some(Instant::now());
         drop(last);
         self.log_err(self.store.set_stage_done(&self.job_id, done));
+        self.publish(done);
+    }
+
+    fn cancelled(&self) -> bool {
+        let mut check = self.cancel_check.lock().unwrap_or_else(|p| p.into_inner());
+        if check.1 || check.0.is_some_and(|t| t.elapsed() < Self::EVERY) {
+            return check.1;
+        }
+        check.0 = Some(Instant::now());
+        check.1 = self
+            .store
+            .job(&self.job_id)
+            .is_ok_and(|job| job.state == JobState::Cancelled);
+        check.1
     }
 
     fn finish_stage(&self, name: &str, seconds: f64) {
@@ -117,12 +164,25 @@ pub struct PlanningDirs {
     pub share: Option<PathBuf>,
 }
 
-/// Plans one job (already in state `planning`) to the end: planned, or failed.
+/// Plans one job (already in state `planning`) to the end: planned, or failed — or nothing
+/// when it was cancelled meanwhile (`knitd ctl cancel`): the scratch folder is removed, the design
+/// stays in the job folder.
 pub fn run_planning(
     job: &Job,
     planner: &dyn Planner,
     store: &Arc<Store>,
     dirs: &PlanningDirs,
+) -> Result<(), DaemonError> {
+    run_planning_with_events(job, planner, store, dirs, None)
+}
+
+/// [`run_planning`], publishing the planner's progress on `events`.
+pub fn run_planning_with_events(
+    job: &Job,
+    planner: &dyn Planner,
+    store: &Arc<Store>,
+    dirs: &PlanningDirs,
+    events: Option<broadcast::Sender<DaemonEvent>>,
 ) -> Result<(), DaemonError> {
     let scratch = job.out_dir.with_extension("partial");
     if scratch.exists() {
@@ -131,7 +191,10 @@ pub fn run_planning(
     }
     fs::create_dir_all(&scratch)
         .map_err(|e| DaemonError::io("create the scratch folder", &scratch, e))?;
-    let progress = StoreProgress::new(Arc::clone(store), &job.id);
+    let mut progress = StoreProgress::new(Arc::clone(store), &job.id);
+    if let Some(events) = events {
+        progress = progress.with_events(events);
+    }
     let started = Instant::now();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         planner.plan(&job.design_dir, &scratch, &progress)
@@ -147,6 +210,11 @@ pub fn run_planning(
             help: Some("this is a bug in knitd, not in the design; please report it with the design attached".into()),
         })
     });
+    if store.job(&job.id)?.state == JobState::Cancelled {
+        let _ = fs::remove_dir_all(&scratch);
+        tracing::info!(job = %job.id, seconds = started.elapsed().as_secs_f64(), "cancelled while planning");
+        return Ok(());
+    }
     match result {
         Ok(outcome) => {
             publish(job, &scratch, outcome, store, dirs)?;
@@ -369,6 +437,66 @@ mod tests {
             tmp.path().join("failed/vest").display()
         );
         assert!(text.contains(&expected), "{text}");
+    }
+
+    /// Cancels its own job (as `knitd ctl cancel` would) and waits for the progress to say so,
+    /// like the inverse design does between two simulation steps.
+    struct CancelledWhilePlanning(Arc<Store>);
+
+    impl Planner for CancelledWhilePlanning {
+        fn plan(
+            &self,
+            _design_dir: &Path,
+            out_dir: &Path,
+            progress: &dyn Progress,
+        ) -> Result<PlanOutcome, PlanFailure> {
+            progress.stage("simulate all-firm", 10);
+            fs::write(out_dir.join("half-done.txt"), b"x").unwrap();
+            let job = self.0.job("vest-1").unwrap();
+            assert!(!progress.cancelled());
+            assert!(self
+                .0
+                .transition(&job.id, &[JobState::Planning], JobState::Cancelled)
+                .unwrap());
+            let start = Instant::now();
+            while !progress.cancelled() {
+                assert!(start.elapsed() < Duration::from_secs(10), "never cancelled");
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(PlanFailure {
+                message: "the inverse design was cancelled".into(),
+                help: None,
+            })
+        }
+    }
+
+    #[test]
+    fn a_job_cancelled_while_planning_stops_and_publishes_nothing() {
+        let (tmp, store, job, dirs) = setup(false);
+        let (events, mut rx) = broadcast::channel(16);
+        run_planning_with_events(
+            &job,
+            &CancelledWhilePlanning(Arc::clone(&store)),
+            &store,
+            &dirs,
+            Some(events),
+        )
+        .unwrap();
+        let after = store.job(&job.id).unwrap();
+        assert_eq!(after.state, JobState::Cancelled);
+        assert!(!job.out_dir.exists());
+        assert!(!job.out_dir.with_extension("partial").exists());
+        assert!(
+            !tmp.path().join("failed").exists(),
+            "a cancelled design is not failed"
+        );
+        assert!(job.design_dir.join("design.toml").is_file());
+        match rx.try_recv().unwrap() {
+            DaemonEvent::Progress {
+                stage, done, total, ..
+            } => assert_eq!((stage.as_str(), done, total), ("simulate all-firm", 0, 10)),
+            other => panic!("unexpected {other:?}"),
+        }
     }
 
     #[test]

@@ -316,7 +316,14 @@ impl MainLoop {
                 let _permit = permit;
                 let span = tracing::info_span!("plan", job = %job.id);
                 let _guard = span.enter();
-                if let Err(e) = planning::run_planning(&job, planner.as_ref(), &store, &dirs) {
+                let progress_events = Some(events.clone());
+                if let Err(e) = planning::run_planning_with_events(
+                    &job,
+                    planner.as_ref(),
+                    &store,
+                    &dirs,
+                    progress_events,
+                ) {
                     tracing::error!(error = %e, "planning could not be recorded");
                 }
                 if let Ok(done) = store.job(&job.id) {
