@@ -16,7 +16,9 @@ use thiserror::Error;
 
 use crate::compensate::{self, CompensateError, CompensateOptions, LevelCompensation};
 use crate::courses::{self, CourseError, CourseParams, CourseReport};
+use crate::design::elastic::{BodySource, ElasticDesign};
 use crate::design::{self, Design, DesignError};
+use crate::elastic::{self, ElasticError, ElasticInput, ElasticOutcome, ElasticReport};
 use crate::field::FieldSource;
 use crate::field::{self, CutReport, FieldError, PreparedField};
 use crate::knitmap::{KnittingMap, StitchMesh};
@@ -26,7 +28,9 @@ use crate::material::{self, PatternError, PatternLibrary};
 use crate::mesh::seam::{edges_nearest_seam, Seam, Segment};
 use crate::mesh::{self, Adjacency, TriMesh};
 use crate::progress::Progress;
+use crate::render::elastic::ElasticScene;
 use crate::render::{self, RenderError, RenderOptions};
+use crate::sim::SimSettings;
 use crate::stitch::{self, StitchError, StitchParams, StitchReport};
 use crate::tiling::floats::{self, FloatReport};
 use crate::tiling::{self, TilingError, TilingOptions, TilingReport};
@@ -123,9 +127,9 @@ pub enum PlanError {
     #[diagnostic(transparent)]
     Machine(#[from] OutputError),
 
-    #[error("the design asks for the inverse design of [elastic], which needs the cloth simulator; this build of knitd does not have it yet")]
-    #[diagnostic(help("remove [elastic] and paint the levels with [material] regions, or plan the design with a newer knitd"))]
-    ElasticUnavailable,
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Elastic(#[from] ElasticError),
 
     #[error("the knitting map breaks an invariant: {0}")]
     #[diagnostic(help("this is a bug in knitd; please report it with the design attached"))]
@@ -141,6 +145,11 @@ pub enum PlanError {
 }
 
 impl PlanError {
+    /// Whether planning stopped because the caller cancelled it (`Progress::cancelled`).
+    pub fn is_cancelled(&self) -> bool {
+        matches!(self, PlanError::Elastic(ElasticError::Cancelled))
+    }
+
     /// The help text of this error (for `error.txt` and one-line reports).
     pub fn help_text(&self) -> String {
         self.help().map(|h| h.to_string()).unwrap_or_default()
@@ -182,6 +191,10 @@ impl SurfaceParams {
 /// What the surface stages produced.
 #[derive(Debug, Clone)]
 pub struct SurfacePlan {
+    /// The material level of every garment triangle (painted, or chosen by the inverse design).
+    pub triangle_levels: Vec<u8>,
+    /// The inverse design, when the levels came from it.
+    pub elastic: Option<ElasticOutcome>,
     /// The garment after the cuts that open closed isocurves, with its field F.
     pub field: PreparedField,
     /// The inverse geometry M̃ (connectivity of the cut garment; equal to it when no
@@ -244,6 +257,19 @@ impl StageClock<'_> {
     }
 }
 
+/// How the material level of every triangle is chosen.
+#[derive(Debug, Clone, Copy)]
+pub enum LevelSource<'a> {
+    /// Painted by the design (`[material]`), one level per triangle.
+    Painted(&'a [u8]),
+    /// Computed by the inverse design for a body motion (`[elastic]`) after the field, on the
+    /// garment as worn (same triangles as the knitted garment).
+    Elastic {
+        worn: &'a TriMesh,
+        design: &'a ElasticDesign,
+    },
+}
+
 /// The surface stages on a garment: field (with cuts), compensation (M̃ and F̃), stitch mesh,
 /// knitting map, levels carried back, tiling and floats.
 pub fn plan_surface(
@@ -254,16 +280,49 @@ pub fn plan_surface(
     params: &SurfaceParams,
     progress: &dyn Progress,
 ) -> Result<SurfacePlan, PlanError> {
+    plan_surface_with(
+        garment,
+        source,
+        LevelSource::Painted(triangle_levels),
+        library,
+        params,
+        progress,
+    )
+}
+
+/// [`plan_surface`] with the levels painted or computed by the inverse design, which runs
+/// between the field (it needs the course/wale frames) and compensation.
+pub fn plan_surface_with(
+    garment: &TriMesh,
+    source: &FieldSource,
+    levels: LevelSource<'_>,
+    library: &PatternLibrary,
+    params: &SurfaceParams,
+    progress: &dyn Progress,
+) -> Result<SurfacePlan, PlanError> {
     let mut clock = StageClock {
         progress,
         timings: BTreeMap::new(),
     };
-    library.require_levels(triangle_levels)?;
+    if let LevelSource::Painted(painted) = levels {
+        library.require_levels(painted)?;
+    }
     let stitch_width = params.stitch.stitch_width_mm;
     let prepared = clock.run("field", || {
         progress.stage("field", 1);
         field::prepare_field(garment, source, stitch_width)
     })?;
+    let (triangle_levels, elastic) = match levels {
+        LevelSource::Painted(painted) => (painted.to_vec(), None),
+        LevelSource::Elastic { worn, design } => {
+            let outcome = clock.run("elastic", || {
+                inverse_design(worn, design, &prepared, library, progress)
+            })?;
+            library.require_levels(&outcome.levels)?;
+            (outcome.levels.clone(), Some(outcome))
+        }
+    };
+    let triangle_levels = &triangle_levels[..];
     // Cutting only duplicates vertices: triangle t of the cut mesh is triangle t of the garment,
     // so the per-triangle levels apply to it as they are.
     let compensated = clock.run("compensation", || {
@@ -311,6 +370,8 @@ pub fn plan_surface(
         stitches_per_level,
     };
     Ok(SurfacePlan {
+        triangle_levels: triangle_levels.to_vec(),
+        elastic,
         field: prepared,
         mesh_tilde: compensated.mesh,
         distance_tilde: compensated.distance,
@@ -321,6 +382,53 @@ pub fn plan_surface(
         report,
         timings: clock.timings,
     })
+}
+
+/// The inverse design on the worn garment with the frames of the field on the cut garment
+/// (triangle t of one is triangle t of the other) and the membranes of the library's patterns.
+fn inverse_design(
+    worn: &TriMesh,
+    design: &ElasticDesign,
+    prepared: &PreparedField,
+    library: &PatternLibrary,
+    progress: &dyn Progress,
+) -> Result<ElasticOutcome, PlanError> {
+    let frames = field::triangle_frames(&prepared.mesh, &prepared.distance);
+    let membranes = [
+        library.for_level(0)?.membrane,
+        library.for_level(1)?.membrane,
+        library.for_level(2)?.membrane,
+    ];
+    let input = ElasticInput {
+        worn,
+        frames: &frames,
+        fixed_levels: &design.fixed_levels,
+        membranes,
+        body: &design.track,
+        settings: SimSettings {
+            friction: design.friction,
+            contact_thickness_mm: design.contact_thickness_mm,
+            steps_per_pose: design.steps_per_pose,
+            settle_steps: design.settle_steps,
+            gravity_m_per_s2: design.gravity_m_per_s2,
+            sliding_region: design.sliding_region.clone(),
+            ..SimSettings::default()
+        },
+        max_sliding_mm: design.max_sliding_mm,
+        max_iterations: design.max_iterations,
+    };
+    // The pure stage reads no clock: it gets this one, from the edge.
+    let origin = Instant::now();
+    let clock = move || origin.elapsed().as_secs_f64();
+    let outcome = elastic::inverse_design(&input, &clock, progress)?;
+    if !outcome.report.met_limit {
+        tracing::warn!(
+            d_max_mm = outcome.report.all_firm.d_max_mm,
+            max_sliding_mm = design.max_sliding_mm,
+            "even all-firm slides more than max_sliding_mm: all-firm is kept"
+        );
+    }
+    Ok(outcome)
 }
 
 /// The surface the stitch mesh is built on, with its field.
@@ -408,6 +516,8 @@ pub struct Plan {
     pub machine_files: Vec<OutputFile>,
     /// Stitch-mesh edges along the garment's seams (a tube's cut), drawn on the map picture.
     pub garment_seam_edges: Vec<[u32; 2]>,
+    /// The inverse design's pictures and, when asked, its PLY per pose.
+    pub elastic_files: Vec<OutputFile>,
 }
 
 /// `report.json`.
@@ -418,8 +528,27 @@ pub struct PlanReport {
     pub garment: GarmentReport,
     #[serde(flatten)]
     pub surface: SurfaceReport,
+    /// The inverse design (`[elastic]` designs only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub elastic: Option<ElasticSection>,
     /// Seconds per stage. The only part of a plan folder that differs between runs.
     pub timings: BTreeMap<String, f64>,
+}
+
+/// The `elastic` section of `report.json`: the inverse design's record and its inputs.
+#[derive(Debug, Clone, Serialize)]
+pub struct ElasticSection {
+    #[serde(flatten)]
+    pub report: ElasticReport,
+    pub body: BodySource,
+    /// Body poses of the motion.
+    pub poses: usize,
+    /// Garment vertices in the sliding region Ω.
+    pub sliding_region_vertices: usize,
+    pub friction: f64,
+    pub contact_thickness_mm: f64,
+    pub ease_mm: f64,
+    pub steps_per_pose: u32,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -448,12 +577,19 @@ pub fn plan(
     let library = config
         .patterns
         .with_overrides(&design.pattern_overrides, "design.toml [patterns]")?;
-    if design.elastic.is_some() {
-        return Err(PlanError::ElasticUnavailable);
-    }
     let max_float = max_float_of_targets(design, config)?;
     library.validate(max_float)?;
-    let triangle_levels = design.material.levels(&design.garment)?;
+    let painted: Vec<u8>;
+    let levels = match &design.elastic {
+        Some(e) => LevelSource::Elastic {
+            worn: &design.worn,
+            design: e,
+        },
+        None => {
+            painted = design.material.levels(&design.garment)?;
+            LevelSource::Painted(&painted)
+        }
+    };
     let params = SurfaceParams {
         stitch: StitchParams {
             apex_diffusion: k.apex_diffusion,
@@ -467,10 +603,10 @@ pub fn plan(
         break_long_floats: design.tiling.break_long_floats,
         ..SurfaceParams::new(k.stitch_width_mm, k.stitch_height_mm, max_float)
     };
-    let surface = plan_surface(
+    let surface = plan_surface_with(
         &design.garment,
         &k.source,
-        &triangle_levels,
+        levels,
         &library,
         &params,
         progress,
@@ -492,7 +628,23 @@ pub fn plan(
     timings.insert("machine".into(), seconds);
 
     let garment_seam_edges = garment_seam_edges(design, &surface)?;
-    let triangles_per_level = material::count_per_level(&triangle_levels);
+    let triangles_per_level = material::count_per_level(&surface.triangle_levels);
+    let (elastic, elastic_files) = match (&design.elastic, &surface.elastic) {
+        (Some(e), Some(outcome)) => (
+            Some(ElasticSection {
+                report: outcome.report.clone(),
+                body: e.body.clone(),
+                poses: e.track.frames.len(),
+                sliding_region_vertices: e.sliding_region.iter().filter(|&&v| v).count(),
+                friction: e.friction,
+                contact_thickness_mm: e.contact_thickness_mm,
+                ease_mm: e.ease_mm,
+                steps_per_pose: e.steps_per_pose,
+            }),
+            elastic_files(design, e, outcome)?,
+        ),
+        _ => (None, Vec::new()),
+    };
     let report = PlanReport {
         format: REPORT_FORMAT,
         design: design.name.clone(),
@@ -507,6 +659,7 @@ pub fn plan(
             seam_stitch_edges: garment_seam_edges.len(),
         },
         surface: surface.report.clone(),
+        elastic,
         timings,
     };
     Ok(Plan {
@@ -515,7 +668,69 @@ pub fn plan(
         report,
         machine_files,
         garment_seam_edges,
+        elastic_files,
     })
+}
+
+/// `elastic_levels.png`, `elastic_stress.png`, `elastic_sliding.png` and, with `write_poses`,
+/// `elastic_pose_NNN.ply` per body pose (the kept distribution's simulated garment).
+fn elastic_files(
+    design: &Design,
+    e: &ElasticDesign,
+    outcome: &ElasticOutcome,
+) -> Result<Vec<OutputFile>, PlanError> {
+    let pictures = ElasticScene {
+        triangles: &design.worn.triangles,
+        rest_positions: &design.worn.positions,
+        body: &e.track,
+        levels: &outcome.levels,
+        result: &outcome.chosen,
+        sliding_region: &e.sliding_region,
+        stress_scale_kpa: outcome.all_firm_sigma_max_kpa,
+        max_sliding_mm: e.max_sliding_mm,
+    }
+    .render()?;
+    let mut files = vec![
+        OutputFile {
+            name: "elastic_levels.png".into(),
+            bytes: pictures.levels,
+        },
+        OutputFile {
+            name: "elastic_stress.png".into(),
+            bytes: pictures.stress,
+        },
+        OutputFile {
+            name: "elastic_sliding.png".into(),
+            bytes: pictures.sliding,
+        },
+    ];
+    if e.write_poses {
+        let levels: Vec<f64> = outcome.levels.iter().map(|&l| l as f64).collect();
+        for snapshot in &outcome.chosen.poses {
+            let comment = format!(
+                "knitd simulated garment, pose {} at {:.4} s, millimetres; sliding_mm per vertex, stress_kpa and level per face (quality repeats them for MeshLab)",
+                snapshot.pose, snapshot.time_s
+            );
+            files.push(OutputFile {
+                name: format!("elastic_pose_{:03}.ply", snapshot.pose),
+                bytes: mesh::format_ply(
+                    &snapshot.positions_mm,
+                    &design.worn.triangles,
+                    &comment,
+                    &[
+                        ("sliding_mm", &snapshot.vertex_sliding_mm),
+                        ("quality", &snapshot.vertex_sliding_mm),
+                    ],
+                    &[
+                        ("stress_kpa", &snapshot.triangle_stress_kpa),
+                        ("level", &levels),
+                        ("quality", &snapshot.triangle_stress_kpa),
+                    ],
+                ),
+            });
+        }
+    }
+    Ok(files)
 }
 
 /// The boundary edges of the stitch mesh that lie along the garment's seams on M̃: nearer to a
@@ -639,6 +854,7 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
         },
     ];
     files.extend(plan.machine_files.iter().cloned());
+    files.extend(plan.elastic_files.iter().cloned());
     let outputs = outputs::write_outputs(dir, &files)?;
     let find = |name: &str| {
         outputs

@@ -9,6 +9,7 @@
 //!
 //! [`scene`] draws the garment on the body in 3D (the inverse design's pictures).
 
+pub mod elastic;
 pub mod font;
 pub mod scene;
 
