@@ -29,6 +29,5 @@ pub mod mock;
 pub mod pipeline;
 pub mod progress;
 pub mod render;
-pub mod sim;
 pub mod stitch;
 pub mod tiling;
