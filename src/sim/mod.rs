@@ -22,7 +22,7 @@ use nalgebra::Vector3;
 use crate::body::BodyTrack;
 use crate::mesh::TriMesh;
 use crate::progress::Progress;
-use crate::tiling::patterns::Membrane;
+use crate::material::Membrane;
 
 pub mod error;
 
