@@ -23,12 +23,13 @@ use greedy::{triangles_per_level, Evaluation, Greedy, GreedyRun, Label, Stop};
 /// Errors of the inverse design.
 #[derive(Debug, thiserror::Error, miette::Diagnostic)]
 pub enum ElasticError {
-    #[error("simulating the {label} distribution: {source}")]
+    // The simulator's sentence is part of this one (not a `#[source]`): one-line reports
+    // (error.txt, the daemon's job error) carry it, and miette does not print it twice.
+    #[error("simulating the {label} distribution: {error}")]
     #[diagnostic(help("{help}"))]
     Simulation {
         label: String,
-        #[source]
-        source: SimError,
+        error: SimError,
         help: String,
     },
 
@@ -159,12 +160,27 @@ impl Progress for SimulationProgress<'_> {
     }
 }
 
-/// Runs the inverse design. `clock()` returns seconds from any fixed origin (the pipeline's
-/// monotonic clock); only differences are used.
+/// The simulator's signature ([`sim::simulate`]).
+pub type Simulator<'a> = dyn Fn(&SimGarment, &BodyTrack, &SimSettings, &dyn Progress) -> Result<SimResult, SimError>
+    + 'a;
+
+/// Runs the inverse design with the cloth simulator. `clock()` returns seconds from any fixed
+/// origin (the pipeline's monotonic clock); only differences are used.
 pub fn inverse_design(
     input: &ElasticInput<'_>,
     clock: &dyn Fn() -> f64,
     progress: &dyn Progress,
+) -> Result<ElasticOutcome, ElasticError> {
+    inverse_design_with(input, clock, progress, &sim::simulate)
+}
+
+/// [`inverse_design`] with the simulation passed in (the unit tests check the bookkeeping with a
+/// stand-in whose answers are known).
+pub fn inverse_design_with(
+    input: &ElasticInput<'_>,
+    clock: &dyn Fn() -> f64,
+    progress: &dyn Progress,
+    simulate: &Simulator<'_>,
 ) -> Result<ElasticOutcome, ElasticError> {
     let triangles = input.worn.triangle_count();
     if input.frames.len() != triangles {
@@ -209,15 +225,15 @@ pub fn inverse_design(
             name: format!("simulate {label}"),
         };
         let start = clock();
-        let mut result = sim::simulate(&garment, input.body, &settings, &labelled).map_err(
+        let mut result = simulate(&garment, input.body, &settings, &labelled).map_err(
             |source| match source {
                 SimError::Cancelled => ElasticError::Cancelled,
-                source => {
+                error => {
                     use miette::Diagnostic as _;
-                    let help = source.help().map(|h| h.to_string()).unwrap_or_default();
+                    let help = error.help().map(|h| h.to_string()).unwrap_or_default();
                     ElasticError::Simulation {
                         label: label.to_string(),
-                        source,
+                        error,
                         help,
                     }
                 }
@@ -282,3 +298,6 @@ pub fn inverse_design(
         all_firm_sigma_max_kpa: run.all_firm.sigma_max_kpa,
     })
 }
+
+#[cfg(test)]
+mod tests;

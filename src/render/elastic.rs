@@ -184,3 +184,115 @@ impl ElasticScene<'_> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{PoseSnapshot, SimStats};
+
+    /// An open cylinder along z (radius `r`, `rings` × `around` vertices), outward-facing.
+    fn cylinder(r: f64, around: usize, rings: usize) -> (Vec<Vector3<f64>>, Vec<[u32; 3]>) {
+        let mut positions = Vec::new();
+        for j in 0..rings {
+            for i in 0..around {
+                let a = std::f64::consts::TAU * i as f64 / around as f64;
+                positions.push(Vector3::new(r * a.cos(), r * a.sin(), -20.0 * j as f64));
+            }
+        }
+        let at = |i: usize, j: usize| (j * around + i % around) as u32;
+        let mut triangles = Vec::new();
+        for j in 0..rings - 1 {
+            for i in 0..around {
+                triangles.push([at(i, j), at(i, j + 1), at(i + 1, j + 1)]);
+                triangles.push([at(i, j), at(i + 1, j + 1), at(i + 1, j)]);
+            }
+        }
+        (positions, triangles)
+    }
+
+    /// Pixels whose colour is a shade of `colour` (the same proportions, shading only darkens).
+    fn shade_count(png: &[u8], colour: Rgb<u8>) -> usize {
+        let img = image::load_from_memory(png).unwrap().to_rgb8();
+        let [r, g, b] = colour.0.map(|c| c as f64);
+        img.pixels()
+            .filter(|p| {
+                let [pr, pg, pb] = p.0.map(|c| c as f64);
+                let k = pg / g;
+                pg > 20.0 && (pr - k * r).abs() < 6.0 && (pb - k * b).abs() < 6.0
+            })
+            .count()
+    }
+
+    #[test]
+    fn the_three_pictures_show_levels_stress_and_sliding() {
+        let (body_positions, body_triangles) = cylinder(40.0, 24, 11);
+        let (garment, triangles) = cylinder(42.0, 16, 8);
+        let body = BodyTrack {
+            triangles: body_triangles,
+            frames: vec![body_positions.clone(), body_positions],
+            times: vec![0.0, 1.0],
+        };
+        let stress: Vec<f64> = (0..triangles.len()).map(|t| t as f64 * 0.01).collect();
+        let sliding = vec![3.0; garment.len()];
+        let result = SimResult {
+            sigma_max_kpa: stress[stress.len() - 1],
+            sigma_p99_kpa: 0.0,
+            sigma_max_triangle: stress.len() - 1,
+            d_max_mm: 3.0,
+            d_max_vertex: 0,
+            triangle_sigma_max_kpa: stress.clone(),
+            vertex_sliding_max_mm: sliding.clone(),
+            poses: (0..2)
+                .map(|k| PoseSnapshot {
+                    pose: k,
+                    time_s: k as f64,
+                    positions_mm: garment.clone(),
+                    triangle_stress_kpa: stress.iter().map(|s| s * k as f64).collect(),
+                    vertex_sliding_mm: sliding.clone(),
+                })
+                .collect(),
+            stats: SimStats::default(),
+        };
+        let region = vec![true; garment.len()];
+        let firm = vec![0u8; triangles.len()];
+        let half_soft: Vec<u8> = (0..triangles.len())
+            .map(|t| if t < triangles.len() / 2 { 2 } else { 0 })
+            .collect();
+        let scene = |levels| ElasticScene {
+            triangles: &triangles,
+            rest_positions: &garment,
+            body: &body,
+            levels,
+            result: &result,
+            sliding_region: &region,
+            stress_scale_kpa: 2.0,
+            max_sliding_mm: 10.0,
+        };
+        let all_firm = scene(&firm).render().unwrap();
+        let mixed = scene(&half_soft).render().unwrap();
+        // Soft triangles show in the soft colour: many more such pixels than the legend's swatch.
+        let soft_firm = shade_count(&all_firm.levels, LEVEL_COLOURS[2]);
+        let soft_mixed = shade_count(&mixed.levels, LEVEL_COLOURS[2]);
+        assert!(soft_mixed > soft_firm + 2000, "{soft_firm} vs {soft_mixed}");
+        // Same data, same bytes; the stress and sliding pictures do not depend on the levels.
+        assert_eq!(scene(&firm).render().unwrap().levels, all_firm.levels);
+        assert_eq!(all_firm.stress, mixed.stress);
+        assert_eq!(all_firm.sliding, mixed.sliding);
+        for png in [&mixed.levels, &mixed.stress, &mixed.sliding] {
+            let img = image::load_from_memory(png).unwrap();
+            assert_eq!((img.width(), img.height()), (2 * 420 + 150, 620));
+        }
+        // Sliding of 3 mm on a 10 mm scale is one colour everywhere on the garment.
+        let expected = colour_of(0.3);
+        assert!(shade_count(&mixed.sliding, expected) > 2000);
+        // Outside Ω the garment is grey.
+        let outside = vec![false; garment.len()];
+        let grey = ElasticScene {
+            sliding_region: &outside,
+            ..scene(&firm)
+        }
+        .render()
+        .unwrap();
+        assert!(shade_count(&grey.sliding, expected) < shade_count(&mixed.sliding, expected) / 4);
+    }
+}
