@@ -362,3 +362,205 @@ knitd_test!(a_mesh_sequence_body_loads_in_natural_order, |dir| {
         assert!(text.contains(want), "{body}: {text}");
     }
 });
+
+/// `knitd plan` on a bundled example into `out`; the parsed `report.json`.
+fn plan_example(example: &str, out: &Path) -> serde_json::Value {
+    let run = crate::util::knitd()
+        .args(["plan", "--quiet", "--out", out.to_str().unwrap()])
+        .arg(crate::util::repo_root().join("examples").join(example))
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "knitd plan examples/{example} failed: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    serde_json::from_str(&fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
+}
+
+fn number(v: &serde_json::Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("`{key}` is not a number in {v}"))
+}
+
+/// The machine programs of the examples' targets (kh868, knitout).
+fn assert_machine_programs(out: &Path) {
+    for name in ["needles.jsonl", "program.k"] {
+        let size = fs::metadata(out.join(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .len();
+        assert!(size > 0, "{name} is empty");
+    }
+}
+
+/// The pictures of the inverse design: PNG files of the renderer's size.
+fn assert_pictures(out: &Path) {
+    for name in [
+        "elastic_levels.png",
+        "elastic_stress.png",
+        "elastic_sliding.png",
+    ] {
+        let bytes = fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(&bytes[1..4], b"PNG", "{name}");
+    }
+}
+
+// Paper Fig. 13 on the bundled leggings: all-soft slides more than d̄, the greedy loop keeps a
+// distribution within d̄ whose largest stress is clearly below all-firm's, and the rest of the
+// pipeline knits the chosen levels.
+knitd_test!(leggings_inverse_design_shows_fig_13, |dir| {
+    let report = plan_example("leggings", dir);
+    let e = &report["elastic"];
+    let limit = number(e, "max_sliding_mm");
+    assert_eq!(limit, 15.0);
+    let firm = &e["all_firm"];
+    let soft = &e["all_soft"];
+    for figures in [firm, soft] {
+        for key in ["sigma_max_kpa", "sigma_p99_kpa", "d_max_mm", "seconds"] {
+            assert!(number(figures, key) >= 0.0, "{key}");
+        }
+        assert!(number(figures, "sigma_p99_kpa") <= number(figures, "sigma_max_kpa"));
+    }
+    assert!(
+        number(soft, "d_max_mm") > limit,
+        "all-soft slides {} mm, within d̄ = {limit} mm",
+        soft["d_max_mm"]
+    );
+    assert!(
+        number(firm, "d_max_mm") <= limit,
+        "all-firm slides beyond d̄"
+    );
+    assert!(
+        number(soft, "sigma_max_kpa") < number(firm, "sigma_max_kpa"),
+        "softer fabric carries less stress"
+    );
+    let iterations = e["iterations"].as_array().unwrap();
+    let chosen = e["chosen"].as_u64().unwrap() as usize;
+    assert!(chosen >= 1 && chosen < iterations.len(), "{e}");
+    let triangles = report["garment"]["triangles"].as_u64().unwrap() as usize;
+    for step in iterations {
+        let counts: Vec<u64> = step["triangles_per_level"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap())
+            .collect();
+        assert_eq!(counts.iter().sum::<u64>() as usize, triangles);
+    }
+    // Iteration 0 is all-firm; the loop stops at the first distribution beyond d̄ (or when
+    // nothing changes) and keeps the last one within it.
+    assert_eq!(iterations[0]["triangles_per_level"][0], triangles);
+    let kept = &iterations[chosen];
+    assert!(number(kept, "d_max_mm") <= limit);
+    assert!(
+        number(kept, "sigma_max_kpa") < 0.9 * number(firm, "sigma_max_kpa"),
+        "kept σ_max {} kPa is not clearly below all-firm's {} kPa",
+        kept["sigma_max_kpa"],
+        firm["sigma_max_kpa"]
+    );
+    assert!(kept["triangles_per_level"][2].as_u64().unwrap() > 0);
+    match e["stop"].as_str().unwrap() {
+        "sliding-limit" => {
+            assert_eq!(chosen, iterations.len() - 2);
+            assert!(number(&iterations[chosen + 1], "d_max_mm") > limit);
+        }
+        "no-change" | "iteration-cap" | "all-soft" => assert_eq!(chosen, iterations.len() - 1),
+        other => panic!("unexpected stop {other}"),
+    }
+    assert_eq!(e["met_limit"], true);
+    // The chosen levels went through the pipeline: soft stitches on the map, a machine program.
+    assert_eq!(
+        report["garment"]["triangles_per_level"],
+        kept["triangles_per_level"]
+    );
+    assert!(
+        report["stitches_per_level"][2].as_u64().unwrap() > 0,
+        "{}",
+        report["stitches_per_level"]
+    );
+    assert_machine_programs(dir);
+    assert_pictures(dir);
+});
+
+// The sleeve for the arm raise plans end to end; its cuff, a [material] region, stays firm.
+knitd_test!(sleeve_arm_plans_with_its_cuff_fixed, |dir| {
+    let report = plan_example("sleeve-arm", dir);
+    let e = &report["elastic"];
+    assert!(e["fixed_triangles"].as_u64().unwrap() > 0);
+    let iterations = e["iterations"].as_array().unwrap();
+    assert!(!iterations.is_empty());
+    let kept = &iterations[e["chosen"].as_u64().unwrap() as usize];
+    assert_eq!(
+        report["garment"]["triangles_per_level"],
+        kept["triangles_per_level"]
+    );
+    assert_eq!(e["body"]["kind"], "builtin");
+    assert_machine_programs(dir);
+    assert_pictures(dir);
+    // write_poses: one PLY per pose of the kept distribution's simulation, with per-vertex
+    // sliding and per-face stress and level; the cuff's triangles are firm in it.
+    let design = design::load(&crate::util::repo_root().join("examples/sleeve-arm")).unwrap();
+    let elastic = design.elastic.as_ref().unwrap();
+    let fixed = &elastic.fixed_levels;
+    assert_eq!(
+        fixed.iter().filter(|f| f.is_some()).count() as u64,
+        e["fixed_triangles"].as_u64().unwrap()
+    );
+    for pose in 0..elastic.track.frames.len() {
+        let ply = fs::read(dir.join(format!("elastic_pose_{pose:03}.ply"))).unwrap();
+        let faces = read_pose_ply(
+            &ply,
+            design.worn.vertex_count(),
+            design.worn.triangle_count(),
+        );
+        for (t, (stress, level)) in faces.iter().enumerate() {
+            assert!(stress.is_finite() && *stress >= 0.0);
+            if let Some(l) = fixed[t] {
+                assert_eq!(*level, l as f32, "triangle {t} of pose {pose}");
+            }
+        }
+    }
+    assert!(!dir
+        .join(format!(
+            "elastic_pose_{:03}.ply",
+            elastic.track.frames.len()
+        ))
+        .exists());
+});
+
+/// The faces' (stress_kpa, level) of a pose PLY, after checking its header.
+fn read_pose_ply(bytes: &[u8], vertices: usize, faces: usize) -> Vec<(f32, f32)> {
+    let end = b"end_header\n";
+    let at = bytes
+        .windows(end.len())
+        .position(|w| w == end)
+        .expect("a PLY header")
+        + end.len();
+    let header = std::str::from_utf8(&bytes[..at]).unwrap();
+    let expected = format!(
+        "element vertex {vertices}\nproperty float x\nproperty float y\nproperty float z\n\
+         property float sliding_mm\nproperty float quality\nelement face {faces}\n\
+         property list uchar int vertex_indices\nproperty float stress_kpa\n\
+         property float level\nproperty float quality\nend_header\n"
+    );
+    assert!(
+        header.starts_with("ply\nformat binary_little_endian 1.0\n"),
+        "{header}"
+    );
+    assert!(header.ends_with(&expected), "{header}");
+    let float = |i: usize| f32::from_le_bytes(bytes[i..i + 4].try_into().unwrap());
+    let faces_at = at + vertices * 5 * 4;
+    assert_eq!(bytes.len(), faces_at + faces * (1 + 12 + 12));
+    for v in 0..vertices {
+        let sliding = float(at + v * 20 + 12);
+        assert!(sliding.is_finite() && sliding >= 0.0);
+    }
+    (0..faces)
+        .map(|f| {
+            let base = faces_at + f * 25;
+            assert_eq!(bytes[base], 3);
+            (float(base + 13), float(base + 17))
+        })
+        .collect()
+}
