@@ -23,6 +23,15 @@ pub const LEVEL_COLOURS: [Rgb<u8>; 3] =
 const BODY: Rgb<u8> = Rgb([205, 205, 205]);
 const OUTSIDE_REGION: Rgb<u8> = Rgb([150, 150, 150]);
 
+/// `x` with three significant digits (the legend's numbers: stresses run from 0.001 to 1000 kPa).
+fn significant(x: f64) -> String {
+    if !x.is_finite() || x == 0.0 {
+        return format!("{x}");
+    }
+    let digits = (2 - x.abs().log10().floor() as i32).max(0) as usize;
+    format!("{x:.digits$}")
+}
+
 /// What the pictures show.
 #[derive(Debug, Clone, Copy)]
 pub struct ElasticScene<'a> {
@@ -47,11 +56,16 @@ pub struct ElasticPictures {
 }
 
 impl ElasticScene<'_> {
-    /// The pose shown next to pose 0: the one where the garment's largest stress is highest
-    /// (the first such; the last pose when no snapshot was kept).
-    fn demanding_pose(&self) -> (usize, &[Vector3<f64>]) {
+    /// The two poses shown: pose 0 (the start of the motion, after settling) and the pose where
+    /// the garment's largest stress is highest among the later ones (the first such). Without
+    /// snapshots, the garment as worn alone.
+    fn shown_poses(&self) -> Vec<(usize, &[Vector3<f64>])> {
+        let snapshots = &self.result.poses;
+        let Some(first) = snapshots.first() else {
+            return vec![(0, self.rest_positions)];
+        };
         let mut best: Option<(f64, usize)> = None;
-        for (k, snapshot) in self.result.poses.iter().enumerate() {
+        for (k, snapshot) in snapshots.iter().enumerate().skip(1) {
             let top = snapshot
                 .triangle_stress_kpa
                 .iter()
@@ -61,21 +75,18 @@ impl ElasticScene<'_> {
                 best = Some((top, k));
             }
         }
-        match best {
-            Some((_, k)) => (
-                self.result.poses[k].pose,
-                &self.result.poses[k].positions_mm,
-            ),
-            None => (0, self.rest_positions),
+        let mut shown = vec![(first.pose, first.positions_mm.as_slice())];
+        if let Some((_, k)) = best {
+            shown.push((snapshots[k].pose, snapshots[k].positions_mm.as_slice()));
         }
+        shown
     }
 
-    fn camera(&self, moved: &[Vector3<f64>]) -> Camera {
+    fn camera(&self, shown: &[(usize, &[Vector3<f64>])]) -> Camera {
         let extent = |axis: usize| {
-            let (lo, hi) = self
-                .rest_positions
+            let (lo, hi) = shown
                 .iter()
-                .chain(moved)
+                .flat_map(|(_, positions)| positions.iter())
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
                     (lo.min(p[axis]), hi.max(p[axis]))
                 });
@@ -89,11 +100,15 @@ impl ElasticScene<'_> {
         Camera { forward }
     }
 
-    fn panels<'b>(&'b self, colouring: Colouring<'b>) -> Vec<Panel<'b>> {
-        let (pose, moved) = self.demanding_pose();
+    fn panels<'b>(
+        &'b self,
+        shown: &[(usize, &'b [Vector3<f64>])],
+        colouring: Colouring<'b>,
+    ) -> Vec<Panel<'b>> {
         let body_at = |k: usize| self.body.frames.get(k).map(|f| f.as_slice()).unwrap_or(&[]);
-        [(0, self.rest_positions), (pose, moved)]
-            .into_iter()
+        shown
+            .iter()
+            .copied()
             .map(|(k, positions)| Panel {
                 caption: format!("pose {k}"),
                 meshes: vec![
@@ -114,8 +129,8 @@ impl ElasticScene<'_> {
 
     /// Renders the three pictures.
     pub fn render(&self) -> Result<ElasticPictures, RenderError> {
-        let (_, moved) = self.demanding_pose();
-        let camera = self.camera(moved);
+        let shown = self.shown_poses();
+        let camera = self.camera(&shown);
 
         let level_colours: Vec<Rgb<u8>> = self
             .levels
@@ -123,7 +138,7 @@ impl ElasticScene<'_> {
             .map(|&l| LEVEL_COLOURS[(l as usize).min(2)])
             .collect();
         let levels = scene_png(
-            &self.panels(Colouring::PerFace(&level_colours)),
+            &self.panels(&shown, Colouring::PerFace(&level_colours)),
             camera,
             &Legend::Swatches {
                 title: "level".into(),
@@ -143,12 +158,12 @@ impl ElasticScene<'_> {
             .map(|&s| colour_of(s / scale))
             .collect();
         let stress = scene_png(
-            &self.panels(Colouring::PerFace(&stress_colours)),
+            &self.panels(&shown, Colouring::PerFace(&stress_colours)),
             camera,
             &Legend::Scale {
                 title: "kPa".into(),
                 min_label: "0".into(),
-                max_label: format!("{:.2}", self.stress_scale_kpa),
+                max_label: significant(self.stress_scale_kpa),
                 colours: scale_colours(64),
             },
         )?;
@@ -168,12 +183,12 @@ impl ElasticScene<'_> {
             })
             .collect();
         let sliding = scene_png(
-            &self.panels(Colouring::PerVertex(&sliding_colours)),
+            &self.panels(&shown, Colouring::PerVertex(&sliding_colours)),
             camera,
             &Legend::Scale {
                 title: "mm".into(),
                 min_label: "0".into(),
-                max_label: format!("{:.1}", self.max_sliding_mm),
+                max_label: significant(self.max_sliding_mm),
                 colours: scale_colours(64),
             },
         )?;
@@ -221,6 +236,15 @@ mod tests {
                 pg > 20.0 && (pr - k * r).abs() < 6.0 && (pb - k * b).abs() < 6.0
             })
             .count()
+    }
+
+    #[test]
+    fn legend_numbers_keep_three_significant_digits() {
+        assert_eq!(significant(0.004321), "0.00432");
+        assert_eq!(significant(12.345), "12.3");
+        assert_eq!(significant(15.0), "15.0");
+        assert_eq!(significant(4321.0), "4321");
+        assert_eq!(significant(0.0), "0");
     }
 
     #[test]
