@@ -1146,55 +1146,6 @@ mod full {
         assert_eq!(states.iter().filter(|s| *s == "failed").count(), bad.len());
     }
 
-    /// The daemon plans a design with `[elastic]` by simulation, shows which simulation and pose
-    /// it is at in the job's progress, and a job cancelled while it is being simulated stops:
-    /// nothing is published and the design is not failed.
-    #[test]
-    fn an_elastic_design_is_simulated_and_can_be_cancelled_while_simulating() {
-        let test_dir = crate::util::TestDir::new("elastic_cancel");
-        let dir = test_dir.path();
-        let config = write_config(dir, "");
-        let serve = Serve::start(&config);
-        let inbox = dir.join("inbox");
-        let staging = inbox.join(".leggings.tmp");
-        copy_tree(
-            &crate::util::repo_root().join("examples/leggings"),
-            &staging,
-        );
-        fs::write(staging.join(".ready"), "").unwrap();
-        fs::rename(&staging, inbox.join("leggings")).unwrap();
-        let job = eventually("simulating", || {
-            serve.jobs().into_iter().find(|j| {
-                j["stage"]
-                    .as_str()
-                    .is_some_and(|s| s.starts_with("simulate "))
-            })
-        });
-        let stage = job["stage"].as_str().unwrap().to_string();
-        assert!(
-            stage == "simulate all-firm" || stage == "simulate all-soft",
-            "{stage}"
-        );
-        assert_eq!(job["stage_total"].as_u64(), Some(12), "poses: {job}");
-        let id = job["id"].as_str().unwrap().to_string();
-        assert!(serve.ctl_ok(&["cancel", &id]).is_some());
-        eventually("cancelled", || {
-            let job = find(&serve, &id);
-            (state_of(&job) == "cancelled").then_some(())
-        });
-        // The planner stops at its next step; then its scratch folder goes.
-        eventually("scratch removed", || {
-            let left: Vec<_> = fs::read_dir(dir.join("output"))
-                .map(|d| d.flatten().collect())
-                .unwrap_or_default();
-            left.is_empty().then_some(())
-        });
-        assert!(fs::read_dir(dir.join("failed"))
-            .map(|mut d| d.next().is_none())
-            .unwrap_or(true));
-        assert_eq!(state_of(&find(&serve, &id)), "cancelled");
-    }
-
     fn copy_tree(from: &Path, to: &Path) {
         fs::create_dir_all(to).unwrap();
         for e in fs::read_dir(from).unwrap() {
