@@ -8,7 +8,9 @@ mod body;
 pub mod elastic;
 mod error;
 pub mod material;
+mod options;
 mod paths;
+mod source;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -16,15 +18,16 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 pub use error::DesignError;
-pub use paths::{resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
+pub use options::{BadOption, CompensateOptions, Placement, SeamMode};
+pub use paths::{read_design_file, resolve_in_bundle, MAX_DESIGN_FILE_BYTES};
+pub use source::FieldSource;
 
-use crate::compensate::CompensateOptions;
-use crate::field::FieldSource;
-use crate::machine::stream::Placement;
+/// Largest `design.toml` (a real one is a few kilobytes).
+pub const MAX_DESIGN_TOML_BYTES: u64 = 1024 * 1024;
+
 use crate::material::PatternOverride;
 use crate::mesh::seam::Seam;
 use crate::mesh::TriMesh;
-use crate::tiling::SeamMode;
 use elastic::{ElasticDesign, ElasticFile};
 use material::MaterialSpec;
 
@@ -54,7 +57,7 @@ pub struct Design {
     /// `[patterns]`: overrides merged over the pattern library (see `docs/patterns.md`).
     pub pattern_overrides: BTreeMap<String, PatternOverride>,
     pub tiling: TilingSettings,
-    /// `[compensation]`: iteration limits of the inverse geometry.
+    /// `[compensation]`: whether to build the inverse geometry, and its iteration limits.
     pub compensation: CompensateOptions,
     pub machine: MachineSettings,
 }
@@ -166,23 +169,14 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
         };
         (dir, path.to_path_buf())
     };
-    let size = std::fs::metadata(&toml_path)
-        .map_err(|source| DesignError::Unreadable {
-            path: toml_path.clone(),
-            source,
-        })?
-        .len();
-    if size > 1024 * 1024 {
-        return Err(DesignError::TooLarge {
-            path: toml_path,
-            size,
-            limit: 1024 * 1024,
-        });
-    }
-    let text = std::fs::read_to_string(&toml_path).map_err(|source| DesignError::Unreadable {
-        path: toml_path.clone(),
-        source,
-    })?;
+    // design.toml obeys the bundle rule like every file it names: a symlink may not lead
+    // out of the folder.
+    let toml_name = toml_path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or(DESIGN_FILE);
+    resolve_in_bundle(&toml_path, &dir, "design", toml_name)?;
+    let text = read_design_file(&toml_path, MAX_DESIGN_TOML_BYTES)?;
     let file: DesignFile = parse_toml(&toml_path, &text)?;
     check_name(&toml_path, &file.name)?;
     let builtin = match &file.elastic {
@@ -204,6 +198,7 @@ pub fn load(path: &Path) -> Result<Design, DesignError> {
     validate::source_on_surface(&toml_path, &garment, &file.knitting.source)?;
     validate::material(&toml_path, &garment, &file.material)?;
     validate::targets(&toml_path, &file.machine)?;
+    validate::compensation(&toml_path, &file.compensation)?;
     let elastic = file
         .elastic
         .as_ref()

@@ -178,9 +178,9 @@ impl Greedy<'_> {
             .fold(0.0, f64::max);
         let mut real: Vec<f64> = levels.iter().map(|&l| l as f64).collect();
         if top > 0.0 {
-            for t in 0..levels.len() {
+            for (t, x) in real.iter_mut().enumerate() {
                 if free(t) && sigma.get(t).copied().unwrap_or(0.0) > SOFTEN_ABOVE * top {
-                    real[t] = SOFT as f64;
+                    *x = SOFT as f64;
                 }
             }
         }

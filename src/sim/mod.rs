@@ -20,9 +20,9 @@
 use nalgebra::Vector3;
 
 use crate::body::BodyTrack;
+use crate::material::Membrane;
 use crate::mesh::TriMesh;
 use crate::progress::Progress;
-use crate::material::Membrane;
 
 pub mod error;
 
