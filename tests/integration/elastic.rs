@@ -363,30 +363,103 @@ knitd_test!(a_mesh_sequence_body_loads_in_natural_order, |dir| {
     }
 });
 
-// Until the simulator's physics is in, planning an [elastic] design reaches the simulation (after
-// the design, the seam and the field) and stops there with one clear sentence, writing nothing.
-knitd_test!(planning_elastic_reaches_the_simulator, |dir| {
-    let design = dir.join("design");
-    fs::create_dir_all(&design).unwrap();
-    write(
-        &design,
-        LEG,
-        &elastic("builtin = \"leg-squat\"\nposes = 3", ""),
-        None,
+// The README's format block shows every `[elastic]` key with a value the loader accepts, and
+// the loader gives those keys the values the block says (drift between the two fails here).
+knitd_test!(the_readme_elastic_keys_load_as_documented, |dir| {
+    let readme = fs::read_to_string(crate::util::repo_root().join("README.md")).unwrap();
+    let start = readme
+        .find("\n[elastic]")
+        .expect("an [elastic] table in the README")
+        + 1;
+    let end = start + readme[start..].find("\n\n").expect("a blank line after it");
+    let block = &readme[start..end];
+    for key in [
+        "max_sliding_mm",
+        "friction",
+        "contact_thickness_mm",
+        "ease_mm",
+        "steps_per_pose",
+        "settle_steps",
+        "gravity_m_per_s2",
+        "max_iterations",
+        "write_poses",
+        "[[elastic.sliding_region]]",
+        "[elastic.body]",
+        "builtin",
+        "poses",
+        "duration_s",
+        "frames",
+        "fps",
+        "hip_flexion_deg",
+        "knee_flexion_deg",
+        "shoulder_abduction_deg",
+        "elbow_flexion_deg",
+    ] {
+        assert!(
+            block.contains(key),
+            "the README's [elastic] block lacks {key}"
+        );
+    }
+    write(dir, LEG, block, None);
+    let d = design::load(dir).unwrap_or_else(|e| panic!("the README's [elastic] block: {e}"));
+    let e = d.elastic.unwrap();
+    // The values the block gives are the defaults it names.
+    assert_eq!(
+        (e.friction, e.contact_thickness_mm, e.ease_mm),
+        (0.3, 1.0, 0.0)
     );
-    let out = dir.join("plan");
-    let run = crate::util::knitd()
-        .args(["plan", "--quiet", "--out"])
-        .arg(&out)
-        .arg(&design)
-        .output()
-        .unwrap();
-    assert!(!run.status.success());
-    let stderr = String::from_utf8_lossy(&run.stderr);
-    assert!(
-        stderr
-            .contains("simulating the all-firm distribution: the simulator is not implemented yet"),
-        "{stderr}"
+    assert_eq!(
+        (e.steps_per_pose, e.settle_steps, e.max_iterations),
+        (2, 10, 12)
     );
-    assert!(!out.join("report.json").exists());
+    assert_eq!(e.track.frames.len(), 24);
+    assert!(!e.write_poses);
+    let defaults = fs::read_to_string(dir.join("design.toml"))
+        .unwrap()
+        .lines()
+        .filter(|l| {
+            ![
+                "friction",
+                "contact_thickness_mm",
+                "ease_mm",
+                "steps_per_pose",
+                "settle_steps",
+                "max_iterations",
+                "write_poses",
+                "poses",
+                "gravity",
+            ]
+            .iter()
+            .any(|k| l.starts_with(k))
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    fs::write(dir.join("design.toml"), defaults).unwrap();
+    let d = design::load(dir).unwrap();
+    let without = d.elastic.unwrap();
+    assert_eq!(
+        (
+            without.friction,
+            without.contact_thickness_mm,
+            without.ease_mm,
+            without.steps_per_pose,
+            without.settle_steps,
+            without.max_iterations,
+            without.write_poses,
+            without.track.frames.len(),
+            without.gravity_m_per_s2,
+        ),
+        (
+            e.friction,
+            e.contact_thickness_mm,
+            e.ease_mm,
+            e.steps_per_pose,
+            e.settle_steps,
+            e.max_iterations,
+            e.write_poses,
+            e.track.frames.len(),
+            e.gravity_m_per_s2,
+        ),
+        "the README's values are the defaults"
+    );
 });
