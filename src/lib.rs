@@ -19,6 +19,7 @@ pub mod compensate;
 pub mod courses;
 pub mod daemon;
 pub mod design;
+pub mod elastic;
 pub mod field;
 pub mod knitmap;
 pub mod machine;
