@@ -143,10 +143,8 @@ pub fn from_map(
         .then_some(beyond_start);
         // Loops held outside the course: the fabric presser holds the work down.
         let held = (0..w.live.len() as i32).any(|n| w.live[n as usize] && (n < lo || n > hi));
-        // Each yarn's pass: carrier, the course's needles in pass order (own or not) from its
-        // first to its last own stitch, and the turn's tuck if it has the course's first
-        // stitch.
-        let mut passes: Vec<(u8, Vec<(i32, bool)>, Option<i32>)> = Vec::new();
+        // Each yarn's pass over the course (see `CoursePass`).
+        let mut passes: Vec<CoursePass> = Vec::new();
         for yarn in pass_order(course_yarns, |y| w.active.contains(&vbed.carrier(y))) {
             let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
                 .zip(course_yarns)
@@ -161,21 +159,30 @@ pub fn from_map(
                 continue;
             };
             let tuck = if first == 0 { turn_tuck } else { None };
-            passes.push((vbed.carrier(yarn), own[first..=last].to_vec(), tuck));
+            passes.push(CoursePass {
+                carrier: vbed.carrier(yarn),
+                ops: own[first..=last].to_vec(),
+                turn_tuck: tuck,
+            });
         }
         // With both carriers in, take the order whose passes sweep over fewer parked carriers
         // (each one is a kick); the order of the stitches of one needle does not change.
-        if passes.len() == 2 && passes.iter().all(|p| w.active.contains(&p.0)) {
-            let sweeps = |order: &[&(u8, Vec<(i32, bool)>, Option<i32>)]| {
-                w.predicted_sweeps(run.direction, order.iter().map(|p| (p.0, reach(&p.1, p.2))))
+        if passes.len() == 2 && passes.iter().all(|p| w.active.contains(&p.carrier)) {
+            let sweeps = |order: &[&CoursePass]| {
+                w.predicted_sweeps(
+                    run.direction,
+                    order
+                        .iter()
+                        .map(|p| (p.carrier, reach(&p.ops, p.turn_tuck))),
+                )
             };
             let (first, second) = (&passes[0], &passes[1]);
             if sweeps(&[second, first]) < sweeps(&[first, second]) {
                 passes.swap(0, 1);
             }
         }
-        for (carrier, ops, tuck) in passes {
-            w.carrier_pass(carrier, run.direction, &ops, tuck, held)?;
+        for p in passes {
+            w.carrier_pass(p.carrier, run.direction, &p.ops, p.turn_tuck, held)?;
         }
     }
     w.comment(" end: carriers out, waste rows, needles dropped".to_string());
@@ -245,9 +252,18 @@ fn absorb_unholdable_pieces(map: &KnittingMap, yarns: &mut [Vec<Yarn>]) -> Vec<S
 /// The needles a pass acts on, in pass order, (first, last): its own stitches and the turn's
 /// tuck before them.
 fn reach(ops: &[(i32, bool)], turn_tuck: Option<i32>) -> (i32, i32) {
-    let own = ops.iter().filter(|o| o.1).map(|o| o.0);
+    let mut own = ops.iter().filter(|o| o.1).map(|o| o.0);
     let first = turn_tuck.or_else(|| own.clone().next()).unwrap_or(0);
-    (first, own.last().unwrap_or(first))
+    (first, own.next_back().unwrap_or(first))
+}
+
+/// One yarn's pass of a course: its carrier, the course's needles in pass order from its
+/// first to its last own stitch (`true`: its own stitch), and the turn's tuck when it has the
+/// course's first stitch.
+struct CoursePass {
+    carrier: u8,
+    ops: Vec<(i32, bool)>,
+    turn_tuck: Option<i32>,
 }
 
 /// The weight of a predicted kickback onto another parked carrier against a sweep of a pass
