@@ -1,10 +1,12 @@
-//! Per-stage timings of the field on one large hemisphere (adjacency, fans, propagation).
+//! Per-stage timings of the field on one large hemisphere (adjacency, fans, layouts,
+//! propagation).
 //! Run: `cargo run --release --example field_stages [edge_mm]` (prints figures; not a test).
 
 use std::time::Instant;
 
 use knitd::field::fan::Fans;
 use knitd::field::geodesic::propagate;
+use knitd::field::layout::Layouts;
 use knitd::field::FieldSource;
 use knitd::mesh::shapes::Hemisphere;
 use knitd::mesh::Adjacency;
@@ -28,12 +30,19 @@ fn main() -> miette::Result<()> {
     let fans_s = t.elapsed().as_secs_f64();
     let source = FieldSource::Point(Vector3::new(400.0, 0.0, 0.0)).resolve(&mesh, &adjacency)?;
     let t = Instant::now();
-    let distance = propagate(&mesh, &adjacency, &fans, &source);
+    let layouts = Layouts::new(&mesh, &adjacency);
+    let layouts_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let result = propagate(&mesh, &adjacency, &fans, &layouts, &source);
     let propagate_s = t.elapsed().as_secs_f64();
     println!(
-        "{} triangles: adjacency {adjacency_s:.3} s, fans {fans_s:.3} s, propagation {propagate_s:.3} s, max F {:.1} mm",
+        "{} triangles: adjacency {adjacency_s:.3} s, fans {fans_s:.3} s, layouts {layouts_s:.3} s, \
+         propagation {propagate_s:.3} s ({} windows, {} merged, {} pseudo-sources), max F {:.1} mm",
         mesh.triangle_count(),
-        distance.iter().fold(0.0f64, |m, d| m.max(*d))
+        result.windows,
+        result.merges,
+        result.pseudo_sources,
+        result.distance.iter().fold(0.0f64, |m, d| m.max(*d))
     );
     Ok(())
 }

@@ -198,6 +198,8 @@ pub struct SurfacePlan {
 #[derive(Debug, Clone, Serialize)]
 pub struct SurfaceReport {
     pub cuts: Vec<CutReport>,
+    /// The geodesic field on the cut garment: windows, merges, repairs, straight-line check.
+    pub field: field::FieldReport,
     pub compensation: CompensationReport,
     pub stitch_mesh: StitchReport,
     pub knitting_map: CourseReport,
@@ -301,6 +303,7 @@ pub fn plan_surface(
     let nominal = compensated.mesh.area() / (s.stitch_width_mm * s.stitch_height_mm);
     let report = SurfaceReport {
         cuts: prepared.cuts.clone(),
+        field: prepared.report(),
         compensation: compensated.report,
         stitch_mesh: build.report.clone(),
         knitting_map: course_report.clone(),

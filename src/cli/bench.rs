@@ -17,6 +17,8 @@ pub enum Case {
     Tiling(crate::tiling::bench::Args),
     /// Host response time (reqLine → cnfLine) over a pseudo-terminal against the mock machine.
     Serial(crate::machine::brother::bench::Args),
+    /// The geodesic field on 20k- and 280k-triangle garments (wall and CPU seconds, windows).
+    Field(crate::field::bench::Args),
 }
 
 pub fn run(args: Args) -> miette::Result<()> {
@@ -24,5 +26,6 @@ pub fn run(args: Args) -> miette::Result<()> {
         Case::Pipeline(a) => crate::stitch::bench::run(a),
         Case::Tiling(a) => crate::tiling::bench::run(a),
         Case::Serial(a) => crate::machine::brother::bench::run(a),
+        Case::Field(a) => crate::field::bench::run(a),
     }
 }

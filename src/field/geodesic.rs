@@ -1,26 +1,89 @@
-//! Geodesic distance by Dijkstra-ordered virtual-source propagation.
+//! Geodesic distance on a triangle mesh by window propagation: the exact method the paper uses
+//! (§4.1: MMP, Surazhsky et al. 2005 "Fast exact and approximate geodesics on meshes", with the
+//! vertex filtering of Xin & Wang 2009 "Improving Chen and Han's algorithm on the discrete
+//! geodesic problem"), plus window merging that keeps it fast and never gives a distance
+//! shorter than a real path on the surface.
 //!
-//! Each vertex keeps, besides its distance d, the *virtual source* its shortest path comes
-//! from, unfolded flat along the path: a point at distance ρ in direction φ (a fan angle, see
-//! [`super::fan`]) from the vertex, plus the length σ of the path up to that point (σ > 0 when
-//! the path bends around a saddle or boundary vertex, which then acts as a pseudo-source), so
-//! that d = σ + ρ. When a vertex is settled its source is unfolded into each of its faces and
-//! the straight segment from it to the face's other corners is taken if it crosses the edge
-//! opposite — the exact planar distance; otherwise the path bends at the vertex (d + |edge|).
-//! On a developable surface this is exact; on curved ones the error is that of unfolding
-//! across a few triangles (Trettner, Bommes & Kobbelt 2021, "Geodesic distance computation via
-//! virtual source propagation", use the same idea). Cost: O(n log n), a few dozen flops per
-//! corner.
+//! A *window* is an interval of an edge together with the wave that reaches it straight through
+//! a strip of faces unfolded into one plane ([`Wave`]: from a point at a known distance, or the
+//! parallel wave leaving the inside of a source segment). Windows are taken from a priority queue
+//! in order of their smallest distance and carried across the face beyond their edge: the rays
+//! through the window's ends cut the face's two far edges into the child windows, and when the
+//! face's third corner R lies between those rays it gets the straight distance D(R). The
+//! unfoldings only continue through faces the path really crosses.
+//!
+//! Shortest paths can also bend, but only round vertices where the surface does not let them
+//! pass straight: saddle vertices (angle sum > 2π) and boundary vertices (angle sum > π). Such a
+//! vertex becomes a *pseudo-source*: when its distance is final, it emits point waves into the
+//! directions that no straight path through it reaches (its "shadow", more than π away from the
+//! direction the path came from on both sides).
+//!
+//! Windows that cannot give any point a shorter path are dropped; each test proves that every
+//! point of the window has a shorter real path:
+//! - through an end vertex U of the window's edge: D(far end) > d(U) + |U far end| (D changes by
+//!   at most 1 per unit along the edge, the path through U by exactly 1);
+//! - through the corner opposite the edge in either adjacent face: min over the window of
+//!   D(X) − d(W) − |X W| > 0 (evaluated exactly: at the ends and the one critical point);
+//! - "one angle, one split" (Chen & Han 1990): of the windows entering a face through the same
+//!   edge and covering its third corner, only the one with the shortest path to the corner keeps
+//!   both children; the others keep the child on their side of that path;
+//! - a pseudo-source's waves are dropped once the vertex has been reached by a shorter path (it
+//!   then emits new ones).
+//!
+//! Without more, this is exact (it reproduces PyPI `gdist` to 1e-9 on the test meshes) but the
+//! number of windows grows like n^1.5 (2.8 million on a 31k-triangle hemisphere). So two queued
+//! windows on the same edge are merged into one ([`super::wave::merge`]) when that costs at most
+//! [`MERGE_TOLERANCE`] of the edge's length: the kept wave is raised until it is at least both
+//! windows' real distances on the edge, so every distance it gives beyond is at least the
+//! length of a real path (to the edge point, then straight on), and its rays must reach all that
+//! the replaced window's rays reached. Hence: **no vertex ever gets a distance below the length
+//! of a real surface path**, so never below the straight line either; the error is one-sided
+//! and measured against `gdist` in the tests (docs/field.md).
+//!
+//! Finally every vertex is checked against its edge neighbours (d(v) ≤ d(u) + |uv|); where a
+//! path along edges is shorter (merges can leave small excesses), a Dijkstra pass over the edges
+//! takes it ([`Propagation::repaired`]). That too only ever uses real paths.
+//!
+//! Sources enter exactly: source vertices are point sources; source edges, points inside edges
+//! and plane crossings inside faces are segments, whose distance on each edge of their face is
+//! split into the parts closest to either end (point waves) and the part closest to the inside
+//! (a line wave).
 
 use std::cmp::{Ordering, Reverse};
 use std::collections::BinaryHeap;
 use std::f64::consts::PI;
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::Vector3;
 
 use super::fan::Fans;
+use super::layout::{EdgeLayout, Layouts};
 use super::source::ResolvedSource;
+use super::wave::{merge, Wave};
 use crate::mesh::{Adjacency, TriMesh, NO_FACE};
+
+/// At most this many windows per face (plus a constant) are created before the propagation
+/// gives up and finishes with paths along edges (a bound on time for pathological meshes; real
+/// garments need a few dozen per face).
+pub const WINDOWS_PER_FACE_LIMIT: u64 = 2_000;
+
+/// The result of one propagation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Propagation {
+    /// Distance per vertex (∞ where unreachable).
+    pub distance: Vec<f64>,
+    /// Windows created.
+    pub windows: u64,
+    /// Pseudo-source vertices that emitted waves (source vertices included).
+    pub pseudo_sources: u64,
+    /// Vertices whose distance the final edge check shortened (see the module docs).
+    pub repaired: usize,
+    /// Windows merged into a queued one.
+    pub merges: u64,
+    /// The largest shortening the final edge check made (mm).
+    pub repair_max_mm: f64,
+    /// Whether the window limit was reached (the field is then only an upper bound).
+    pub limit_reached: bool,
+}
 
 /// A distance ordered by `total_cmp`, for the heap.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -37,44 +100,42 @@ impl Ord for Key {
     }
 }
 
-/// Propagation state of one vertex, kept together for cache locality.
+/// Two queued windows on one face edge are merged into one when that lengthens no distance by
+/// more than this fraction of the edge's length (see [`merge`]). Each merge keeps every distance
+/// at or above a real path's length; the excesses of the merges along a path add up to at most
+/// this fraction of the lengths of the edges the path crosses (about twice its length), and in
+/// practice to far less (see docs/field.md for measured errors).
+pub const MERGE_TOLERANCE: f64 = 1e-3;
+
+/// A pseudo-source reached through a merged wave knows the direction its path arrives from
+/// only approximately: its shadow is widened by this angle (radians) on both sides, so that no
+/// thin wedge between the shadow and the straight paths beside it is left unreached. (Measured:
+/// 0.002 left wedges on the saddle test, 0.005 none; wider only costs windows.)
+pub const APPROXIMATE_DIRECTION_MARGIN: f64 = 0.005;
+
+/// Heap ids with this bit set are pseudo-source vertices, the others windows.
+const VERTEX: u32 = 1 << 31;
+/// No pseudo-source vertex (a window from the true source).
+const NONE: u32 = u32::MAX;
+
+/// A window on edge `edge` of face `face`, in that edge's layout frame (see [`super::layout`]).
 #[derive(Debug, Clone, Copy)]
-struct Vertex {
-    dist: f64,
-    sigma: f64,
-    rho: f64,
-    phi: f64,
-    done: bool,
-}
-
-/// Per-vertex propagation state and the queue.
-struct State {
-    v: Vec<Vertex>,
-    heap: BinaryHeap<Reverse<(Key, u32)>>,
-}
-
-impl State {
-    /// Offers a path of length `sigma + rho` to `v`; keeps it if shorter.
-    fn offer(&mut self, v: u32, sigma: f64, rho: f64, phi: f64) {
-        if self.improves(v, sigma + rho) {
-            let (i, d) = (v as usize, sigma + rho);
-            self.v[i] = Vertex {
-                dist: d,
-                sigma,
-                rho,
-                phi,
-                done: false,
-            };
-            self.heap.push(Reverse((Key(d), v)));
-        }
-    }
-
-    /// Whether a path of length `d` would improve unsettled vertex `v`. The margin keeps
-    /// rounding noise from re-queueing a vertex for nothing.
-    fn improves(&self, v: u32, d: f64) -> bool {
-        let i = v as usize;
-        !self.v[i].done && d < self.v[i].dist - 1e-12 * d.abs().max(1.0)
-    }
+struct Window {
+    face: u32,
+    edge: u8,
+    /// The pseudo-source vertex the wave comes from, and its distance when it emitted it.
+    origin: u32,
+    origin_dist: f64,
+    b0: f64,
+    b1: f64,
+    wave: Wave,
+    /// The queue entry that is current (entries with another stamp are stale).
+    stamp: u32,
+    /// Whether the wave is a real unfolding (no merge in its history): only such a wave's ray
+    /// to a face's third corner is a real path that "one angle, one split" may rely on.
+    exact: bool,
+    /// The next queued window on the same face edge, or `NONE`.
+    next: u32,
 }
 
 /// Local index of vertex `v` in triangle `tri` (the caller guarantees it is there).
@@ -82,27 +143,636 @@ fn local(tri: &[u32; 3], v: u32) -> usize {
     tri.iter().position(|&x| x == v).unwrap_or(0)
 }
 
-/// Fan angle at corner (f, k) of the spoke towards `towards` (one of the corner's two spokes).
-fn spoke_angle(mesh: &TriMesh, fans: &Fans, f: usize, k: usize, towards: u32) -> f64 {
-    if mesh.triangles[f][(k + 1) % 3] == towards {
-        fans.corners[f][k].start
-    } else {
-        fans.corners[f][k].start + fans.corners[f][k].angle
+/// Whether `d` is a real improvement on `current` (rounding noise is not).
+fn improves(d: f64, current: f64) -> bool {
+    d < current - 1e-12 * d.max(1.0)
+}
+
+/// Unsigned geodesic distance from `source` to every vertex.
+pub fn propagate(
+    mesh: &TriMesh,
+    adjacency: &Adjacency,
+    fans: &Fans,
+    layouts: &Layouts,
+    source: &ResolvedSource,
+) -> Propagation {
+    let n = mesh.vertex_count();
+    let pseudo = fans
+        .vertices
+        .iter()
+        .map(|f| {
+            if f.boundary {
+                f.total > PI + 1e-9
+            } else {
+                f.total > 2.0 * PI + 1e-9
+            }
+        })
+        .collect();
+    let mut s = Solver {
+        mesh,
+        adjacency,
+        fans,
+        layouts,
+        pseudo,
+        dist: vec![f64::INFINITY; n],
+        phi: vec![f64::NAN; n],
+        approx: vec![false; n],
+        split_dist: vec![f64::INFINITY; 3 * mesh.triangle_count()],
+        split_x: vec![0.0; 3 * mesh.triangle_count()],
+        windows: Vec::new(),
+        free: Vec::new(),
+        slot_head: vec![NONE; 3 * mesh.triangle_count()],
+        heap: BinaryHeap::new(),
+        stamp: 0,
+        created: 0,
+        merges: 0,
+        pseudo_sources: 0,
+    };
+    s.seed(source);
+    // Also keeps the 32-bit queue stamps from wrapping round.
+    let limit = (WINDOWS_PER_FACE_LIMIT * mesh.triangle_count() as u64 + 1_000_000)
+        .min(u64::from(u32::MAX / 2));
+    let limit_reached = s.run(limit);
+    if limit_reached {
+        tracing::warn!(
+            windows = s.created,
+            "geodesic window limit reached: the rest of the field follows mesh edges"
+        );
+    }
+    let before = s.dist.clone();
+    let repaired = s.repair();
+    let repair_max_mm = before
+        .iter()
+        .zip(&s.dist)
+        .filter(|(b, a)| b.is_finite() && a.is_finite())
+        .fold(0.0f64, |m, (b, a)| m.max(b - a));
+    Propagation {
+        distance: s.dist,
+        windows: s.created,
+        pseudo_sources: s.pseudo_sources,
+        repaired,
+        merges: s.merges,
+        repair_max_mm,
+        limit_reached,
     }
 }
 
-/// Fan angle at corner (f, k) of the direction to a point `q` inside (or on) the face, where
-/// `q` is given relative to the corner's position.
-fn direction_angle(mesh: &TriMesh, fans: &Fans, f: usize, k: usize, q: &Vector3<f64>) -> f64 {
-    let tri = mesh.triangles[f];
-    let p = mesh.positions[tri[k] as usize];
-    let first = mesh.positions[tri[(k + 1) % 3] as usize] - p;
-    let beta = first.cross(q).norm().atan2(first.dot(q));
-    fans.corners[f][k].start + beta.clamp(0.0, fans.corners[f][k].angle)
+struct Solver<'a> {
+    mesh: &'a TriMesh,
+    adjacency: &'a Adjacency,
+    fans: &'a Fans,
+    layouts: &'a Layouts,
+    /// Saddle and boundary vertices, where shortest paths may bend.
+    pseudo: Vec<bool>,
+    dist: Vec<f64>,
+    /// Fan angle (see [`super::fan`]) of the direction the vertex's path came from; NaN when it
+    /// came from inside a source face (the vertex then emits into every direction).
+    phi: Vec<f64>,
+    /// Whether that direction comes from a merged (approximate) wave.
+    approx: Vec<bool>,
+    /// Per face edge: the shortest path to the face's third corner through that edge so far, and
+    /// where it crosses the edge ("one angle, one split").
+    split_dist: Vec<f64>,
+    split_x: Vec<f64>,
+    /// Windows in the queue (slots are reused through `free`).
+    windows: Vec<Window>,
+    free: Vec<u32>,
+    /// Per face edge, the first of its queued windows (linked through `Window::next`).
+    slot_head: Vec<u32>,
+    /// Queue entries: (distance, id, stamp); a window's id with its current stamp, or a
+    /// pseudo-source vertex's id with `VERTEX` set.
+    heap: BinaryHeap<Reverse<(Key, u32, u32)>>,
+    stamp: u32,
+    created: u64,
+    merges: u64,
+    pseudo_sources: u64,
 }
 
-/// Distance from `p` to segment `a`–`b` and the nearest point.
-fn nearest_on_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> (f64, Vector3<f64>) {
+impl Solver<'_> {
+    /// Takes windows and pseudo-sources from the queue until it is empty; true if `limit`
+    /// windows were created first.
+    fn run(&mut self, limit: u64) -> bool {
+        while let Some(Reverse((Key(d), id, stamp))) = self.heap.pop() {
+            if id & VERTEX != 0 {
+                let v = id & !VERTEX;
+                if d == self.dist[v as usize] {
+                    self.emit_fan(v, d, self.phi[v as usize]);
+                }
+                continue;
+            }
+            let w = self.windows[id as usize];
+            if w.stamp != stamp {
+                continue; // merged since: a newer entry is queued
+            }
+            self.unlink(id);
+            self.free.push(id);
+            if w.origin != NONE && self.dist[w.origin as usize] < w.origin_dist {
+                continue; // the pseudo-source was reached by a shorter path: it emitted anew
+            }
+            if self.dominated(w.face as usize, w.edge as usize, w.b0, w.b1, &w.wave, None) {
+                continue;
+            }
+            self.propagate_window(&w);
+            if self.created + self.merges > limit {
+                self.heap.clear();
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Gives `v` the distance `d` if it is shorter; a pseudo-source is then queued, with the
+    /// direction `phi` its path arrives from (only computed for pseudo-sources).
+    fn relax(&mut self, v: u32, d: f64, phi: impl FnOnce(&Self) -> f64) {
+        let i = v as usize;
+        if !improves(d, self.dist[i]) {
+            return;
+        }
+        self.dist[i] = d;
+        if self.pseudo[i] {
+            self.phi[i] = phi(self);
+            self.heap.push(Reverse((Key(d), v | VERTEX, 0)));
+        }
+    }
+
+    /// Takes a popped window off its face edge's list of queued windows.
+    fn unlink(&mut self, id: u32) {
+        let w = self.windows[id as usize];
+        let slot = 3 * w.face as usize + w.edge as usize;
+        if self.slot_head[slot] == id {
+            self.slot_head[slot] = w.next;
+            return;
+        }
+        let mut at = self.slot_head[slot];
+        while at != NONE {
+            let next = self.windows[at as usize].next;
+            if next == id {
+                self.windows[at as usize].next = w.next;
+                return;
+            }
+            at = next;
+        }
+    }
+
+    /// Queues window `w` under a fresh stamp.
+    fn queue(&mut self, id: u32) {
+        self.stamp = self.stamp.wrapping_add(1);
+        let w = &mut self.windows[id as usize];
+        w.stamp = self.stamp;
+        let key = w.wave.min_on_edge(w.b0, w.b1);
+        self.heap.push(Reverse((Key(key), id, self.stamp)));
+    }
+
+    /// Merges the new window into a queued one on the same face edge if that costs little
+    /// (see [`MERGE_TOLERANCE`]); true if it did.
+    fn merge_into_queued(&mut self, slot: usize, lo: f64, hi: f64, wave: &Wave, len: f64) -> bool {
+        let tolerance = MERGE_TOLERANCE * len;
+        let touch = 1e-9 * len;
+        let mut at = self.slot_head[slot];
+        while at != NONE {
+            let u = self.windows[at as usize];
+            if u.b0 <= hi + touch && lo <= u.b1 + touch {
+                if let Some((b0, b1, merged, _)) =
+                    merge((u.b0, u.b1, &u.wave), (lo, hi, wave), tolerance)
+                {
+                    let w = &mut self.windows[at as usize];
+                    w.b0 = b0;
+                    w.b1 = b1;
+                    w.wave = merged;
+                    // The merged wave stands for two sources: it is no pseudo-source's any more,
+                    // and no real unfolding.
+                    w.origin = NONE;
+                    w.exact = false;
+                    self.queue(at);
+                    self.merges += 1;
+                    return true;
+                }
+            }
+            at = u.next;
+        }
+        false
+    }
+
+    /// Queues a window given in the frame of edge `j` of face `g` *seen from the face across
+    /// it*: origin at the edge's end corner `j + 1`, x-axis towards corner `j`, y-axis away from
+    /// `g`. `third` is `g`'s corner off the edge, with its position in that frame.
+    #[allow(clippy::too_many_arguments)] // one window's parts, assembled by the two callers
+    fn emit(
+        &mut self,
+        g: usize,
+        j: usize,
+        lo: f64,
+        hi: f64,
+        wave: Wave,
+        third: Option<(u32, f64, f64)>,
+        origin: u32,
+        origin_dist: f64,
+        exact: bool,
+    ) {
+        let Some(across) = self.layouts.across(g, j) else {
+            return; // a boundary edge: nothing beyond
+        };
+        let (h, e) = (across.face as usize, across.edge);
+        let len = self.layouts.edges[h][e].len;
+        let (mut lo, mut hi) = (lo.min(hi).max(0.0), hi.max(lo).min(len));
+        let (mut wave, mut third) = (wave, third);
+        if across.same_direction {
+            (lo, hi) = (len - hi, len - lo);
+            wave = wave.mirrored(len);
+            third = third.map(|(v, x, y)| (v, len - x, y));
+        }
+        if !(hi - lo > 1e-12 * len) {
+            return;
+        }
+        if self.dominated(h, e, lo, hi, &wave, third) {
+            return;
+        }
+        let slot = 3 * h + e;
+        if self.merge_into_queued(slot, lo, hi, &wave, len) {
+            return;
+        }
+        let window = Window {
+            face: h as u32,
+            edge: e as u8,
+            origin,
+            origin_dist,
+            b0: lo,
+            b1: hi,
+            wave,
+            stamp: 0,
+            exact,
+            next: self.slot_head[slot],
+        };
+        let id = match self.free.pop() {
+            Some(id) => {
+                self.windows[id as usize] = window;
+                id
+            }
+            None => {
+                self.windows.push(window);
+                (self.windows.len() - 1) as u32
+            }
+        };
+        self.slot_head[slot] = id;
+        self.created += 1;
+        self.queue(id);
+    }
+
+    /// Whether every point of the window `[lo, hi]` on edge `e` of face `h` has a shorter path
+    /// through a vertex with a known distance (see the module docs).
+    fn dominated(
+        &self,
+        h: usize,
+        e: usize,
+        lo: f64,
+        hi: f64,
+        wave: &Wave,
+        third: Option<(u32, f64, f64)>,
+    ) -> bool {
+        let tri = self.mesh.triangles[h];
+        let lay = self.layouts.edges[h][e];
+        let d0 = self.dist[tri[e] as usize];
+        if d0.is_finite() && wave.at(hi, 0.0) > (d0 + hi) * (1.0 + 1e-12) {
+            return true;
+        }
+        let d1 = self.dist[tri[(e + 1) % 3] as usize];
+        if d1.is_finite() && wave.at(lo, 0.0) > (d1 + lay.len - lo) * (1.0 + 1e-12) {
+            return true;
+        }
+        let dw = self.dist[tri[(e + 2) % 3] as usize];
+        if dw.is_finite() && wave.beaten_by_vertex(lo, hi, lay.rx, lay.ry, dw) {
+            return true;
+        }
+        if let Some((t, tx, ty)) = third {
+            let dt = self.dist[t as usize];
+            if dt.is_finite() && wave.beaten_by_vertex(lo, hi, tx, ty, dt) {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Carries a window across the face beyond its edge.
+    fn propagate_window(&mut self, w: &Window) {
+        let (g, k) = (w.face as usize, w.edge as usize);
+        let EdgeLayout { len, rx, ry } = self.layouts.edges[g][k];
+        if !(ry > 0.0) {
+            return; // a degenerate face lets no path through
+        }
+        let tri = self.mesh.triangles[g];
+        let (p, q, r) = (tri[k], tri[(k + 1) % 3], tri[(k + 2) % 3]);
+        let Some(xr) = w.wave.crossing(rx, ry) else {
+            return;
+        };
+        let tol = 1e-10 * len;
+        let split = xr >= w.b0 - tol && xr <= w.b1 + tol;
+        let (mut left, mut right) = (split || xr > w.b1, split || xr < w.b0);
+        if split {
+            let d_r = w.wave.at(rx, ry);
+            let slot = 3 * g + k;
+            if d_r > self.split_dist[slot] * (1.0 + 1e-12) {
+                // A shorter path to R crosses this edge already: this window's rays on the far
+                // side of it are beaten by that path.
+                if xr < self.split_x[slot] {
+                    right = false;
+                } else {
+                    left = false;
+                }
+            } else if w.exact {
+                self.split_dist[slot] = d_r;
+                self.split_x[slot] = xr;
+            }
+            let kr = (k + 2) % 3;
+            if improves(d_r, self.dist[r as usize]) {
+                self.approx[r as usize] = !w.exact;
+            }
+            self.relax(r, d_r, |s| {
+                let (dx, dy) = w.wave.towards_source(rx, ry);
+                let (px, py) = (-rx, -ry);
+                let beta = (px * dy - py * dx).abs().atan2(px * dx + py * dy);
+                let corner = s.fans.corners[g][kr];
+                corner.start + beta.clamp(0.0, corner.angle)
+            });
+        }
+        if left {
+            // Child on edge R → P (local k + 2), frame origin P, x towards R.
+            let a = (rx * rx + ry * ry).sqrt();
+            let (tx, ty) = (rx / a, ry / a);
+            let mu0 = w.wave.ray_hit(w.b0, 0.0, 0.0, tx, ty);
+            let mu1 = if split {
+                a
+            } else {
+                w.wave.ray_hit(w.b1, 0.0, 0.0, tx, ty)
+            };
+            let wave = w.wave.in_frame(0.0, 0.0, tx, ty);
+            let third = Some((q, len * tx, -len * ty));
+            self.emit(
+                g,
+                (k + 2) % 3,
+                mu0,
+                mu1,
+                wave,
+                third,
+                w.origin,
+                w.origin_dist,
+                w.exact,
+            );
+        }
+        if right {
+            // Child on edge Q → R (local k + 1), frame origin R, x towards Q.
+            let (ex, ey) = (len - rx, -ry);
+            let c = (ex * ex + ey * ey).sqrt();
+            let (tx, ty) = (ex / c, ey / c);
+            let mu0 = if split {
+                0.0
+            } else {
+                w.wave.ray_hit(w.b0, rx, ry, tx, ty)
+            };
+            let mu1 = w.wave.ray_hit(w.b1, rx, ry, tx, ty);
+            let wave = w.wave.in_frame(rx, ry, tx, ty);
+            let (dx, dy) = (-rx, -ry);
+            let third = Some((p, dx * tx + dy * ty, dy * tx - dx * ty));
+            self.emit(
+                g,
+                (k + 1) % 3,
+                mu0,
+                mu1,
+                wave,
+                third,
+                w.origin,
+                w.origin_dist,
+                w.exact,
+            );
+        }
+    }
+
+    /// A pseudo-source `v` at distance `d` emits point waves into its shadow: the fan
+    /// directions more than π from `phi` on both sides (all of them when `phi` is NaN), and
+    /// offers its neighbours the paths along its edges.
+    fn emit_fan(&mut self, v: u32, d: f64, phi: f64) {
+        self.pseudo_sources += 1;
+        let fan = self.fans.vertices[v as usize];
+        let margin = if self.approx[v as usize] {
+            APPROXIMATE_DIRECTION_MARGIN
+        } else {
+            1e-9
+        };
+        let shadow = shadow(fan.total, fan.boundary, phi, margin);
+        let pv = self.mesh.positions[v as usize];
+        for &f in self.adjacency.vertex_faces(v) {
+            let f = f as usize;
+            let tri = self.mesh.triangles[f];
+            let k = local(&tri, v);
+            let corner = self.fans.corners[f][k];
+            let j = (k + 1) % 3; // the edge opposite v, from corner k + 1 to corner k + 2
+            let lay = self.layouts.edges[f][j];
+            for &(lo, hi) in shadow.iter().flatten() {
+                let b1 = lo.max(corner.start) - corner.start;
+                let b2 = hi.min(corner.start + corner.angle) - corner.start;
+                if !(b2 > b1) || !(lay.ry > 0.0) {
+                    continue;
+                }
+                let x1 = edge_point(&lay, b1, corner.angle);
+                let x2 = edge_point(&lay, b2, corner.angle);
+                let wave = Wave::Point {
+                    x: lay.len - lay.rx,
+                    y: -lay.ry,
+                    sigma: d,
+                };
+                self.emit(f, j, lay.len - x2, lay.len - x1, wave, None, v, d, true);
+            }
+            for n in [tri[(k + 1) % 3], tri[(k + 2) % 3]] {
+                let spoke = (self.mesh.positions[n as usize] - pv).norm();
+                if improves(d + spoke, self.dist[n as usize]) {
+                    self.approx[n as usize] = false;
+                }
+                self.relax(n, d + spoke, |s| spoke_angle(s.mesh, s.fans, f, n, v));
+            }
+        }
+    }
+
+    /// Queues the source: source vertices as pseudo-sources at distance 0 emitting everywhere,
+    /// and every segment (source edges, points on edges, plane crossings) in each of its faces.
+    fn seed(&mut self, source: &ResolvedSource) {
+        for &v in &source.vertices {
+            self.dist[v as usize] = 0.0;
+            self.phi[v as usize] = f64::NAN;
+            self.heap.push(Reverse((Key(0.0), v | VERTEX, 0)));
+        }
+        let corner = |tri: &[u32; 3], v: u32| {
+            let mut b = [0.0; 3];
+            b[local(tri, v)] = 1.0;
+            b
+        };
+        let mut pieces: Vec<(usize, [f64; 3], [f64; 3])> = Vec::new();
+        let edge_faces = |a: u32, b: u32| {
+            self.adjacency
+                .edge_index(a, b)
+                .map(|e| self.adjacency.edge_faces[e as usize])
+                .unwrap_or([NO_FACE, NO_FACE])
+        };
+        for &[a, b] in &source.edges {
+            for f in edge_faces(a, b).into_iter().filter(|&f| f != NO_FACE) {
+                let tri = &self.mesh.triangles[f as usize];
+                pieces.push((f as usize, corner(tri, a), corner(tri, b)));
+            }
+        }
+        for &([a, b], t) in &source.edge_points {
+            for f in edge_faces(a, b).into_iter().filter(|&f| f != NO_FACE) {
+                let tri = &self.mesh.triangles[f as usize];
+                let (ba, bb) = (corner(tri, a), corner(tri, b));
+                let at: [f64; 3] = std::array::from_fn(|i| ba[i] * (1.0 - t) + bb[i] * t);
+                pieces.push((f as usize, at, at));
+            }
+        }
+        for &(f, [b0, b1]) in &source.face_segments {
+            if (f as usize) < self.mesh.triangle_count() {
+                pieces.push((f as usize, b0, b1));
+            }
+        }
+        for (f, b0, b1) in pieces {
+            self.seed_segment(f, b0, b1);
+        }
+    }
+
+    /// The segment between barycentric points `b0` and `b1` of face `f` as a source: its
+    /// corners get their in-face distance, each edge with a face beyond the windows of the
+    /// segment's distance on it.
+    fn seed_segment(&mut self, f: usize, b0: [f64; 3], b1: [f64; 3]) {
+        let tri = self.mesh.triangles[f];
+        let at = |b: [f64; 3]| -> Vector3<f64> {
+            (0..3).fold(Vector3::zeros(), |acc, i| {
+                acc + self.mesh.positions[tri[i] as usize] * b[i]
+            })
+        };
+        let (q0, q1) = (at(b0), at(b1));
+        for &c in &tri {
+            let d = segment_distance(&self.mesh.positions[c as usize], &q0, &q1);
+            self.relax(c, d, |_| f64::NAN);
+        }
+        for k in 0..3 {
+            let lay = self.layouts.edges[f][k];
+            if !(lay.len > 0.0) {
+                continue;
+            }
+            // Corner k + m of the face in the layout of edge k, then in the frame seen from the
+            // face across the edge (origin at corner k + 1, x towards corner k, y away).
+            let flat = |b: [f64; 3]| {
+                let pts = [(0.0, 0.0), (lay.len, 0.0), (lay.rx, lay.ry)];
+                let (x, y) = (0..3).fold((0.0, 0.0), |(x, y), m| {
+                    let w = b[(k + m) % 3];
+                    (x + w * pts[m].0, y + w * pts[m].1)
+                });
+                (lay.len - x, -y)
+            };
+            let third = Some((tri[(k + 2) % 3], lay.len - lay.rx, -lay.ry));
+            for (lo, hi, wave) in segment_waves(flat(b0), flat(b1), lay.len) {
+                self.emit(f, k, lo, hi, wave, third, NONE, 0.0, true);
+            }
+        }
+    }
+
+    /// Checks d(v) ≤ d(u) + |uv| on every edge; where a path along edges is shorter (or a
+    /// vertex was never reached), runs Dijkstra over the edges from the current distances.
+    /// Returns how many vertices it changed.
+    fn repair(&mut self) -> usize {
+        let length = |a: u32, b: u32| {
+            (self.mesh.positions[a as usize] - self.mesh.positions[b as usize]).norm()
+        };
+        let violated = self.adjacency.edges.iter().any(|&[a, b]| {
+            let (da, db) = (self.dist[a as usize], self.dist[b as usize]);
+            let l = length(a, b);
+            improves(da + l, db) || improves(db + l, da)
+        });
+        if !violated {
+            return 0;
+        }
+        let mut heap: BinaryHeap<Reverse<(Key, u32)>> = self
+            .dist
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| d.is_finite())
+            .map(|(v, &d)| Reverse((Key(d), v as u32)))
+            .collect();
+        let mut done = vec![false; self.dist.len()];
+        let mut changed = vec![false; self.dist.len()];
+        while let Some(Reverse((Key(d), v))) = heap.pop() {
+            if done[v as usize] || d > self.dist[v as usize] {
+                continue;
+            }
+            done[v as usize] = true;
+            for &(u, _) in self.adjacency.vertex_edges(v) {
+                let du = d + length(u, v);
+                if !done[u as usize] && improves(du, self.dist[u as usize]) {
+                    self.dist[u as usize] = du;
+                    changed[u as usize] = true;
+                    heap.push(Reverse((Key(du), u)));
+                }
+            }
+        }
+        changed.iter().filter(|&&c| c).count()
+    }
+}
+
+/// The shadow of a pseudo-source whose path arrives from fan angle `phi`: up to two fan-angle
+/// ranges (everything when `phi` is NaN), widened by `margin` on both sides so that the error
+/// in `phi` leaves no gap between the shadow and the straight paths beside it.
+fn shadow(total: f64, boundary: bool, phi: f64, margin: f64) -> [Option<(f64, f64)>; 2] {
+    if phi.is_nan() {
+        return [Some((0.0, total)), None];
+    }
+    if boundary {
+        let below = phi - PI + margin;
+        let above = phi + PI - margin;
+        return [
+            (below > 0.0).then_some((0.0, below.min(total))),
+            (above < total).then_some((above.max(0.0), total)),
+        ];
+    }
+    let width = total - 2.0 * PI + 2.0 * margin;
+    if width >= total {
+        return [Some((0.0, total)), None];
+    }
+    let start = (phi + PI - margin).rem_euclid(total);
+    if start + width <= total {
+        [Some((start, start + width)), None]
+    } else {
+        [Some((start, total)), Some((0.0, start + width - total))]
+    }
+}
+
+/// Where the ray from the corner at `(rx, ry)`, turned by `beta` from its spoke to the origin
+/// towards its spoke to `(len, 0)` (the corner angle is `alpha`), meets the edge y = 0.
+fn edge_point(lay: &EdgeLayout, beta: f64, alpha: f64) -> f64 {
+    if beta <= 0.0 {
+        return 0.0;
+    }
+    if beta >= alpha {
+        return lay.len;
+    }
+    let (s, c) = beta.sin_cos();
+    let (dx, dy) = (-lay.rx, -lay.ry);
+    let (ex, ey) = (c * dx - s * dy, s * dx + c * dy);
+    if ey >= 0.0 {
+        return lay.len;
+    }
+    (lay.rx - lay.ry * ex / ey).clamp(0.0, lay.len)
+}
+
+/// Fan angle at `n`'s corner in face `f` of its spoke towards `towards`.
+fn spoke_angle(mesh: &TriMesh, fans: &Fans, f: usize, n: u32, towards: u32) -> f64 {
+    let tri = mesh.triangles[f];
+    let k = local(&tri, n);
+    let corner = fans.corners[f][k];
+    if tri[(k + 1) % 3] == towards {
+        corner.start
+    } else {
+        corner.start + corner.angle
+    }
+}
+
+/// Distance from `p` to the segment `a`–`b`.
+fn segment_distance(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     let ab = b - a;
     let len2 = ab.norm_squared();
     let t = if len2 > 0.0 {
@@ -110,199 +780,66 @@ fn nearest_on_segment(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> (
     } else {
         0.0
     };
-    let q = a + ab * t;
-    ((p - q).norm(), q)
+    (p - (a + ab * t)).norm()
 }
 
-/// Unsigned geodesic distance from `source` to every vertex (∞ where unreachable).
-pub fn propagate(
-    mesh: &TriMesh,
-    adjacency: &Adjacency,
-    fans: &Fans,
-    source: &ResolvedSource,
-) -> Vec<f64> {
-    let n = mesh.vertex_count();
-    let mut s = State {
-        v: vec![
-            Vertex {
-                dist: f64::INFINITY,
-                sigma: 0.0,
-                rho: 0.0,
-                phi: 0.0,
-                done: false,
-            };
-            n
-        ],
-        heap: BinaryHeap::new(),
-    };
-    seed(mesh, adjacency, fans, source, &mut s);
-
-    while let Some(Reverse((Key(d), a))) = s.heap.pop() {
-        let ai = a as usize;
-        if s.v[ai].done || d > s.v[ai].dist {
-            continue; // stale heap entry
-        }
-        s.v[ai].done = true;
-        for &f in adjacency.vertex_faces(a) {
-            let f = f as usize;
-            let tri = mesh.triangles[f];
-            let ka = local(&tri, a);
-            for step in 1..3 {
-                let kx = (ka + step) % 3;
-                let (x, y) = (tri[kx], tri[(ka + 3 - step) % 3]);
-                if s.v[x as usize].done {
-                    continue;
-                }
-                relax_through_face(mesh, fans, &mut s, f, ka, kx, a, x, y);
-            }
-        }
-    }
-    s.v.iter().map(|v| v.dist).collect()
-}
-
-/// Offers settled vertex `a`'s paths to vertex `x` of face `f`: straight from `a`'s virtual
-/// source across edge a–y when that segment crosses the edge, and bent at `a` in any case.
-#[allow(clippy::too_many_arguments)] // one face's corners, kept apart to avoid recomputing them
-fn relax_through_face(
-    mesh: &TriMesh,
-    fans: &Fans,
-    s: &mut State,
-    f: usize,
-    ka: usize,
-    kx: usize,
-    a: u32,
-    x: u32,
-    y: u32,
-) {
-    let (ai, xi) = (a as usize, x as usize);
-    let pa = mesh.positions[ai];
-    let px = mesh.positions[xi];
-    let py = mesh.positions[y as usize];
-    let ax = (px - pa).norm();
-    let phi_x_to_a = spoke_angle(mesh, fans, f, kx, a);
-
-    // Bent at a: a is a pseudo-source for x.
-    let from = s.v[ai];
-    s.offer(x, from.dist, ax, phi_x_to_a);
-
-    let rho = from.rho;
-    if rho <= 0.0 {
-        return; // a is itself the source point: the bent path above is the straight one
-    }
-    // |S − x| ≥ |ρ − |ax|| (triangle inequality): skip the unfolding when even that loses.
-    if !s.improves(x, from.sigma + (rho - ax).abs()) {
-        return;
-    }
-    // Unfold a's source into this face: its angle δ from spoke a→y, turning away from x.
-    let phi_ay = spoke_angle(mesh, fans, f, ka, y);
-    let away_is_clockwise = mesh.triangles[f][(ka + 1) % 3] == y;
-    let mut delta = if away_is_clockwise {
-        phi_ay - from.phi
-    } else {
-        from.phi - phi_ay
-    };
-    if !fans.vertices[ai].boundary {
-        delta = delta.rem_euclid(fans.vertices[ai].total);
-    }
-    if !(-1e-9..=PI).contains(&delta) {
-        return;
-    }
-    let delta = delta.max(0.0);
-    // 2D layout: a at the origin, y on +x, x above the axis, the source below (or on) it.
-    let ay = py - pa;
-    let len = ay.norm();
-    let along = (px - pa).dot(&ay) / len;
-    let up = (ax * ax - along * along).max(0.0).sqrt();
-    let x2 = Vector2::new(along, up);
-    let src = Vector2::new(rho * delta.cos(), -rho * delta.sin());
-    let crossing = if src.y >= 0.0 {
-        src.x
-    } else {
-        let t = -src.y / (x2.y - src.y);
-        src.x + t * (x2.x - src.x)
-    };
-    let tol = 1e-9 * len;
-    if crossing < -tol || crossing > len + tol {
-        return; // the straight segment misses the edge: the path must bend (offered above)
-    }
-    let to_src = src - x2;
-    let rho_x = to_src.norm();
-    if !s.improves(x, from.sigma + rho_x) {
-        return; // most candidates lose: skip the direction's atan2
-    }
-    // Direction from x to the source within x's corner, measured from spoke x→a.
-    let to_a = -x2;
-    let beta = (to_a.x * to_src.y - to_a.y * to_src.x)
-        .abs()
-        .atan2(to_a.dot(&to_src))
-        .clamp(0.0, fans.corners[f][kx].angle);
-    let phi_x = if mesh.triangles[f][(kx + 1) % 3] == a {
-        fans.corners[f][kx].start + beta
-    } else {
-        fans.corners[f][kx].start + fans.corners[f][kx].angle - beta
-    };
-    s.offer(x, from.sigma, rho_x, phi_x);
-}
-
-/// Puts the source into the queue: source vertices at zero, and for every face touching a
-/// source edge, edge point or in-face segment, its corners at their exact in-face distance.
-fn seed(
-    mesh: &TriMesh,
-    adjacency: &Adjacency,
-    fans: &Fans,
-    source: &ResolvedSource,
-    s: &mut State,
-) {
-    for &v in &source.vertices {
-        s.offer(v, 0.0, 0.0, 0.0);
-    }
-    // Offers the corners of face f their distance to segment q0–q1 lying in the face.
-    let segment_in_face = |f: usize, q0: Vector3<f64>, q1: Vector3<f64>, s: &mut State| {
-        let tri = mesh.triangles[f];
-        for (k, &v) in tri.iter().enumerate() {
-            let p = mesh.positions[v as usize];
-            let (d, q) = nearest_on_segment(&p, &q0, &q1);
-            if d <= 0.0 {
-                s.offer(v, 0.0, 0.0, 0.0);
-            } else {
-                s.offer(v, 0.0, d, direction_angle(mesh, fans, f, k, &(q - p)));
+/// The distance from the segment `q0`–`q1` (at y ≤ 0) on the edge from (0, 0) to (`len`, 0),
+/// as up to three windows: the parts closest to either end (point waves) and the part closest
+/// to the inside (a line wave). Parts whose wave would run along the edge are left out.
+fn segment_waves(q0: (f64, f64), q1: (f64, f64), len: f64) -> Vec<(f64, f64, Wave)> {
+    let tiny = 1e-12 * len;
+    let point = |(x, y): (f64, f64)| (y < -tiny).then_some(Wave::Point { x, y, sigma: 0.0 });
+    let (dx, dy) = (q1.0 - q0.0, q1.1 - q0.1);
+    let len2 = dx * dx + dy * dy;
+    let mut out = Vec::with_capacity(3);
+    let mut push = |lo: f64, hi: f64, wave: Option<Wave>| {
+        let (lo, hi) = (lo.max(0.0), hi.min(len));
+        if let Some(wave) = wave {
+            if hi - lo > tiny {
+                out.push((lo, hi, wave));
             }
         }
     };
-    let edge_faces = |a: u32, b: u32| {
-        adjacency
-            .edge_index(a, b)
-            .map(|e| adjacency.edge_faces[e as usize])
-            .unwrap_or([NO_FACE, NO_FACE])
+    if len2.sqrt() <= tiny {
+        push(0.0, len, point(q0));
+        return out;
+    }
+    // The parameter of the closest point on the segment's line, u(x) = ((x, 0) − q0)·d / |d|²,
+    // is linear in x: the edge splits where it is 0 and 1.
+    let line = |lo: f64, hi: f64| {
+        let mid = 0.5 * (lo.max(0.0) + hi.min(len));
+        let norm = len2.sqrt();
+        let (mut nx, mut ny) = (-dy / norm, dx / norm);
+        if nx * (mid - q0.0) + ny * (0.0 - q0.1) < 0.0 {
+            (nx, ny) = (-nx, -ny);
+        }
+        (ny > 1e-12).then_some(Wave::Line {
+            nx,
+            ny,
+            k: -(nx * q0.0 + ny * q0.1),
+        })
     };
-    for &[a, b] in &source.edges {
-        for f in edge_faces(a, b) {
-            if f != NO_FACE {
-                let (pa, pb) = (mesh.positions[a as usize], mesh.positions[b as usize]);
-                segment_in_face(f as usize, pa, pb, s);
-            }
-        }
-    }
-    for &([a, b], t) in &source.edge_points {
-        let (pa, pb) = (mesh.positions[a as usize], mesh.positions[b as usize]);
-        let q = pa + (pb - pa) * t;
-        for f in edge_faces(a, b) {
-            if f != NO_FACE {
-                segment_in_face(f as usize, q, q, s);
-            }
-        }
-    }
-    for &(f, [b0, b1]) in &source.face_segments {
-        let tri = mesh.triangles[f as usize];
-        let at = |b: [f64; 3]| {
-            tri.iter().zip(b).fold(Vector3::zeros(), |acc, (&v, w)| {
-                acc + mesh.positions[v as usize] * w
-            })
+    if dx.abs() <= tiny {
+        let u = (-q0.0 * dx - q0.1 * dy) / len2;
+        let wave = if u <= 0.0 {
+            point(q0)
+        } else if u >= 1.0 {
+            point(q1)
+        } else {
+            line(0.0, len)
         };
-        segment_in_face(f as usize, at(b0), at(b1), s);
+        push(0.0, len, wave);
+        return out;
     }
+    let x_at0 = q0.0 + q0.1 * dy / dx;
+    let x_at1 = x_at0 + len2 / dx;
+    let (first, last) = if dx > 0.0 { (q0, q1) } else { (q1, q0) };
+    let (a, b) = (x_at0.min(x_at1), x_at0.max(x_at1));
+    push(f64::NEG_INFINITY, a, point(first));
+    push(a, b, line(a, b));
+    push(b, f64::INFINITY, point(last));
+    out
 }
-
 #[cfg(test)]
 mod tests {
     use super::super::FieldError;

@@ -3,17 +3,22 @@
 //! - [`compute_distance`]: the field from a [`FieldSource`] (signed for a plane source).
 //! - [`frames::triangle_frames`]: course (∇F) / wale (n × ∇F) directions per triangle.
 
+pub mod bench;
+pub mod check;
 pub mod error;
 pub mod fan;
 pub mod frames;
 pub mod geodesic;
 pub mod isocurves;
+pub mod layout;
 pub mod prepare;
 pub mod source;
+pub mod wave;
 
+pub use check::{straight_line_check, StraightLineCheck};
 pub use error::FieldError;
 pub use frames::{triangle_frames, Frame};
-pub use prepare::{prepare_field, CutReport, PreparedField};
+pub use prepare::{prepare_field, CutReport, FieldReport, PreparedField};
 pub use source::{FieldSource, ResolvedSource};
 
 use crate::mesh::{Adjacency, TriMesh};
@@ -28,6 +33,27 @@ pub struct DistanceField {
     pub signed: bool,
     /// The source as resolved on this mesh.
     pub source: ResolvedSource,
+    /// How the propagation went (windows, pseudo-sources, repairs).
+    pub stats: FieldStats,
+}
+
+/// Figures of one field computation, for reports and benchmarks.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct FieldStats {
+    /// Windows created by the exact propagation.
+    pub windows: u64,
+    /// Vertices that emitted waves as pseudo-sources (saddle and boundary vertices the shortest
+    /// paths bend round, and the source vertices).
+    pub pseudo_sources: u64,
+    /// Windows merged into queued ones (each lengthens distances by at most
+    /// [`geodesic::MERGE_TOLERANCE`] of an edge length, never below a real path).
+    pub merges: u64,
+    /// Vertices the final edge check shortened (a path along edges was shorter than the one
+    /// found through windows: merges can leave such small excesses), and by how much at most.
+    pub repaired: usize,
+    pub repair_max_mm: f64,
+    /// Whether the window limit cut the propagation short.
+    pub limit_reached: bool,
 }
 
 impl DistanceField {
@@ -52,7 +78,17 @@ pub fn distance_from(
     signed: bool,
 ) -> Result<DistanceField, FieldError> {
     let fans = fan::Fans::new(mesh, adjacency)?;
-    let mut distance = geodesic::propagate(mesh, adjacency, &fans, &source);
+    let layouts = layout::Layouts::new(mesh, adjacency);
+    let propagation = geodesic::propagate(mesh, adjacency, &fans, &layouts, &source);
+    let stats = FieldStats {
+        windows: propagation.windows,
+        pseudo_sources: propagation.pseudo_sources,
+        merges: propagation.merges,
+        repaired: propagation.repaired,
+        repair_max_mm: propagation.repair_max_mm,
+        limit_reached: propagation.limit_reached,
+    };
+    let mut distance = propagation.distance;
     let mut unreachable = (0usize, u32::MAX);
     for (v, d) in distance.iter_mut().enumerate() {
         if d.is_infinite() {
@@ -83,5 +119,6 @@ pub fn distance_from(
         distance,
         signed,
         source,
+        stats,
     })
 }

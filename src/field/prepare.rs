@@ -1,8 +1,9 @@
 //! Preparing the field for wale curves: compute F, and while closed isocurves remain, cut the
 //! surface from the extremum inside them to the boundary and compute again (paper §4.1).
 
+use super::check::{straight_line_check, StraightLineCheck};
 use super::isocurves::{closing_extrema, shortest_path_to_boundary};
-use super::{distance_from, FieldError, FieldSource, ResolvedSource};
+use super::{distance_from, FieldError, FieldSource, FieldStats, ResolvedSource};
 use crate::mesh::{cut_along_path, Adjacency, TriMesh};
 
 /// At most this many cuts: each removes one extremum, so a garment needing more is noise.
@@ -40,6 +41,30 @@ pub struct PreparedField {
     /// The source as resolved on `mesh` (after the cuts): what a field on a deformed copy of
     /// `mesh` (same connectivity, e.g. the inverse geometry) is computed from.
     pub source: ResolvedSource,
+    /// How the last field computation went.
+    pub stats: FieldStats,
+    /// The final field against the straight-line lower bound.
+    pub check: StraightLineCheck,
+}
+
+/// The field's part of `report.json`: how the final field was computed and what it knows of its
+/// own accuracy.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct FieldReport {
+    /// Windows, merges, pseudo-sources and repairs of the last computation.
+    #[serde(flatten)]
+    pub stats: FieldStats,
+    /// |F| against the straight-line lower bound (must show no vertex below it).
+    pub straight_line: StraightLineCheck,
+}
+
+impl PreparedField {
+    pub fn report(&self) -> FieldReport {
+        FieldReport {
+            stats: self.stats,
+            straight_line: self.check,
+        }
+    }
 }
 
 /// Computes the geodesic field of `source` on `mesh` and cuts the mesh until no wale curve (an
@@ -71,6 +96,7 @@ pub fn prepare_field(
         let boundary = adjacency.boundary_vertices(current.vertex_count());
         let extrema = closing_extrema(&adjacency, &field.distance, &boundary, stitch_width_mm);
         let Some(top) = extrema.first().copied() else {
+            let check = straight_line_check(&current, &on_mesh, &field.distance);
             return Ok(PreparedField {
                 mesh: current,
                 distance: field.distance,
@@ -78,6 +104,8 @@ pub fn prepare_field(
                 origin,
                 signed,
                 source: on_mesh,
+                stats: field.stats,
+                check,
             });
         };
         if cuts.len() >= MAX_CUTS {
