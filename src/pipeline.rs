@@ -16,19 +16,20 @@ use thiserror::Error;
 
 use crate::compensate::{self, CompensateError, CompensateOptions, LevelCompensation};
 use crate::courses::{self, CourseError, CourseParams, CourseReport};
-use crate::design::material::MAX_LEVEL;
 use crate::design::{self, Design, DesignError};
 use crate::field::FieldSource;
 use crate::field::{self, CutReport, FieldError, PreparedField};
 use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::machine::outputs::{self, OutputError, OutputFile};
 use crate::machine::profile::{MachineCatalog, ProfileError};
+use crate::material::{self, PatternError, PatternLibrary};
+use crate::mesh::seam::{edges_nearest_seam, Seam, Segment};
 use crate::mesh::{self, Adjacency, TriMesh};
 use crate::progress::Progress;
 use crate::render::{self, RenderError, RenderOptions};
 use crate::stitch::{self, StitchError, StitchParams, StitchReport};
 use crate::tiling::floats::{self, FloatReport};
-use crate::tiling::{self, PatternError, PatternLibrary, TilingError, TilingOptions, TilingReport};
+use crate::tiling::{self, TilingError, TilingOptions, TilingReport};
 
 /// The `format` tag of `report.json`.
 pub const REPORT_FORMAT: &str = "knitd/report@1";
@@ -122,6 +123,10 @@ pub enum PlanError {
     #[diagnostic(transparent)]
     Machine(#[from] OutputError),
 
+    #[error("the design asks for the inverse design of [elastic], which needs the cloth simulator; this build of knitd does not have it yet")]
+    #[diagnostic(help("remove [elastic] and paint the levels with [material] regions, or plan the design with a newer knitd"))]
+    ElasticUnavailable,
+
     #[error("the knitting map breaks an invariant: {0}")]
     #[diagnostic(help("this is a bug in knitd; please report it with the design attached"))]
     Invariant(String),
@@ -147,10 +152,9 @@ impl PlanError {
 pub struct SurfaceParams {
     pub stitch: StitchParams,
     pub courses: CourseParams,
+    /// The inverse geometry M̃, built when patterns' stitch sizes differ from the standard one
+    /// and `compensate.enabled` (off: M̃ = M, for comparisons).
     pub compensate: CompensateOptions,
-    /// Build the inverse geometry M̃ when patterns' stitch sizes differ from the standard one
-    /// (off: M̃ = M, for comparisons).
-    pub compensate_enabled: bool,
     pub tiling: TilingOptions,
     /// The longest float the target machines allow.
     pub max_float: u32,
@@ -166,7 +170,6 @@ impl SurfaceParams {
             stitch: StitchParams::new(stitch_width_mm, stitch_height_mm),
             courses: CourseParams::default(),
             compensate: CompensateOptions::default(),
-            compensate_enabled: true,
             tiling: TilingOptions::default(),
             max_float,
             break_long_floats: false,
@@ -218,8 +221,17 @@ pub struct SurfaceReport {
 pub struct CompensationReport {
     /// Whether M̃ was built (some pattern's stitch size is not the standard one).
     pub enabled: bool,
+    /// Local/global iterations run.
     pub iterations: usize,
-    pub last_move_mm: f64,
+    /// The most one more iteration would move a vertex of M̃ (mm), and the tolerance it was
+    /// held to (`tolerance` × the garment's bounding-box diagonal).
+    pub residual_mm: f64,
+    pub tolerance_mm: f64,
+    /// Whether the residual reached the tolerance.
+    pub converged: bool,
+    /// Cuts added because F̃ on M̃ closed isocurves that F on M did not (the last entries of
+    /// `cuts`).
+    pub recuts: usize,
     /// Per material level: wanted and achieved scales, areas, pattern stitch sizes.
     pub per_level: Vec<LevelCompensation>,
 }
@@ -263,9 +275,13 @@ pub fn plan_surface(
     })?;
     // Cutting only duplicates vertices: triangle t of the cut mesh is triangle t of the garment,
     // so the per-triangle levels apply to it as they are.
-    let compensated = clock.run("compensation", || {
+    let inverse = clock.run("compensation", || {
         progress.stage("compensation", 1);
-        compensate_geometry(&prepared, triangle_levels, library, params)
+        inverse_geometry(&prepared, triangle_levels, library, &params.compensate)
+    })?;
+    let (prepared, compensated) = clock.run("field-compensated", || {
+        progress.stage("field-compensated", 1);
+        field_on_inverse_geometry(prepared, inverse, triangle_levels, stitch_width)
     })?;
     let build = clock.run("stitch-mesh", || {
         stitch::stitch_mesh(
@@ -293,12 +309,7 @@ pub fn plan_surface(
         let floats = floats::analyse(&map, params.max_float);
         Ok::<_, PlanError>((levels, tiling, breaks, floats))
     })?;
-    let mut stitches_per_level = vec![0usize; MAX_LEVEL as usize + 1];
-    for &l in &stitch_levels {
-        if let Some(n) = stitches_per_level.get_mut(l as usize) {
-            *n += 1;
-        }
-    }
+    let stitches_per_level = material::count_per_level(&stitch_levels);
     let s = &params.stitch;
     let nominal = compensated.mesh.area() / (s.stitch_width_mm * s.stitch_height_mm);
     let report = SurfaceReport {
@@ -333,72 +344,110 @@ struct Compensated {
     report: CompensationReport,
 }
 
+/// What the compensation stage solved: the course frames and scales it used and M̃ (`None`
+/// when no pattern's stitch differs from the standard one, or compensation is off).
+struct Inverse {
+    frames: Vec<field::Frame>,
+    scales: Vec<(f64, f64)>,
+    solved: Option<compensate::InverseGeometry>,
+}
+
 /// Stitch-size compensation (paper §5.1): when the patterns' stitches differ from the standard
-/// size, build the inverse geometry M̃ and recompute the field on it from the same source. The
-/// source resolved on the cut garment carries over by connectivity: vertices stay vertices and
-/// points on edges keep their edge parameter (the paper's "keeping the barycentric coordinates").
-fn compensate_geometry(
+/// size, build the inverse geometry M̃ of the cut garment.
+fn inverse_geometry(
     prepared: &PreparedField,
     triangle_levels: &[u8],
     library: &PatternLibrary,
-    params: &SurfaceParams,
-) -> Result<Compensated, PlanError> {
+    options: &CompensateOptions,
+) -> Result<Inverse, PlanError> {
     let frames = field::triangle_frames(&prepared.mesh, &prepared.distance);
     let scales = compensate::scales_from_levels(triangle_levels, library)?;
-    let needed = params.compensate_enabled
+    let needed = options.enabled
         && scales
             .iter()
             .any(|&(c, w)| (c - 1.0).abs() > 1e-9 || (w - 1.0).abs() > 1e-9);
-    if !needed {
-        let unit = vec![(1.0, 1.0); scales.len()];
+    let solved = if needed {
+        Some(compensate::solve_inverse_geometry(
+            &prepared.mesh,
+            &frames,
+            &scales,
+            options,
+        )?)
+    } else {
+        None
+    };
+    Ok(Inverse {
+        frames,
+        scales,
+        solved,
+    })
+}
+
+/// The field F̃ on M̃ from the source of F (it carries over by connectivity: vertices stay
+/// vertices and points on edges keep their edge parameter, the paper's "keeping the barycentric
+/// coordinates"), with the garment and M̃ cut again where F̃ closes an isocurve that F did not.
+/// Returns the (possibly further cut) garment with F, and M̃ with F̃.
+fn field_on_inverse_geometry(
+    prepared: PreparedField,
+    inverse: Inverse,
+    triangle_levels: &[u8],
+    stitch_width_mm: f64,
+) -> Result<(PreparedField, Compensated), PlanError> {
+    let Some(solved) = inverse.solved else {
+        let unit = vec![(1.0, 1.0); inverse.scales.len()];
         let per_level = compensate::compensation_report(
             &prepared.mesh,
             &prepared.mesh,
-            &frames,
+            &inverse.frames,
             triangle_levels,
             &unit,
         )?;
-        return Ok(Compensated {
+        let compensated = Compensated {
             mesh: prepared.mesh.clone(),
             distance: prepared.distance.clone(),
             report: CompensationReport {
                 enabled: false,
                 iterations: 0,
-                last_move_mm: 0.0,
+                residual_mm: 0.0,
+                tolerance_mm: 0.0,
+                converged: true,
+                recuts: 0,
                 per_level,
             },
-        });
-    }
-    let inverse =
-        compensate::solve_inverse_geometry(&prepared.mesh, &frames, &scales, &params.compensate)?;
-    let adjacency = Adjacency::new(&inverse.mesh).map_err(FieldError::from)?;
-    let mut tilde =
-        field::distance_from(&inverse.mesh, &adjacency, prepared.source.clone(), false)?;
-    if prepared.signed {
-        // The side of the source is a property of the vertex, not of where M̃ moved it.
-        for (d, &before) in tilde.distance.iter_mut().zip(&prepared.distance) {
-            if before < 0.0 {
-                *d = -*d;
-            }
-        }
-    }
+        };
+        return Ok((prepared, compensated));
+    };
+    // The per-level figures compare M and M̃ before any recut (cutting moves no vertex).
     let per_level = compensate::compensation_report(
         &prepared.mesh,
-        &inverse.mesh,
-        &frames,
+        &solved.mesh,
+        &inverse.frames,
         triangle_levels,
-        &scales,
+        &inverse.scales,
     )?;
-    Ok(Compensated {
+    let deformed = field::prepare_deformed_field(&prepared, &solved.mesh, stitch_width_mm)?;
+    if !solved.converged {
+        tracing::warn!(
+            iterations = solved.iterations,
+            residual_mm = solved.residual_mm,
+            tolerance_mm = solved.tolerance_mm,
+            "the inverse geometry did not reach its tolerance; the plan uses the last iterate"
+        );
+    }
+    let compensated = Compensated {
         report: CompensationReport {
             enabled: true,
-            iterations: inverse.iterations,
-            last_move_mm: inverse.last_move_mm,
+            iterations: solved.iterations,
+            residual_mm: solved.residual_mm,
+            tolerance_mm: solved.tolerance_mm,
+            converged: solved.converged,
+            recuts: deformed.recuts.len(),
             per_level,
         },
-        mesh: inverse.mesh,
-        distance: tilde.distance,
-    })
+        mesh: deformed.mesh,
+        distance: deformed.distance,
+    };
+    Ok((deformed.prepared, compensated))
 }
 
 /// Everything the pipeline produced for one design.
@@ -409,6 +458,8 @@ pub struct Plan {
     pub report: PlanReport,
     /// Machine programs named by the design's targets (`needles.jsonl`, `program.k`, …).
     pub machine_files: Vec<OutputFile>,
+    /// Stitch-mesh edges along the garment's seams (a tube's cut), drawn on the map picture.
+    pub garment_seam_edges: Vec<[u32; 2]>,
 }
 
 /// `report.json`.
@@ -432,6 +483,11 @@ pub struct GarmentReport {
     pub stitch_height_mm: f64,
     /// Triangles per material level (0 firm, 1 medium, 2 soft).
     pub triangles_per_level: Vec<usize>,
+    /// The seams a tube was opened along (`[garment] cut`), in the vertex numbers of the
+    /// garment as given; empty for a garment that is a disk.
+    pub seams: Vec<Seam>,
+    /// Stitch-mesh edges along those seams (marked on `knitting_map.png`).
+    pub seam_stitch_edges: usize,
 }
 
 /// Runs the whole pipeline on a loaded design.
@@ -444,6 +500,9 @@ pub fn plan(
     let library = config
         .patterns
         .with_overrides(&design.pattern_overrides, "design.toml [patterns]")?;
+    if design.elastic.is_some() {
+        return Err(PlanError::ElasticUnavailable);
+    }
     let max_float = max_float_of_targets(design, config)?;
     library.validate(max_float)?;
     let triangle_levels = design.material.levels(&design.garment)?;
@@ -484,12 +543,8 @@ pub fn plan(
     progress.finish_stage("machine", seconds);
     timings.insert("machine".into(), seconds);
 
-    let mut triangles_per_level = vec![0usize; MAX_LEVEL as usize + 1];
-    for &l in &triangle_levels {
-        if let Some(n) = triangles_per_level.get_mut(l as usize) {
-            *n += 1;
-        }
-    }
+    let garment_seam_edges = garment_seam_edges(design, &surface)?;
+    let triangles_per_level = material::count_per_level(&triangle_levels);
     let report = PlanReport {
         format: REPORT_FORMAT,
         design: design.name.clone(),
@@ -500,6 +555,8 @@ pub fn plan(
             stitch_width_mm: k.stitch_width_mm,
             stitch_height_mm: k.stitch_height_mm,
             triangles_per_level,
+            seams: design.seams.clone(),
+            seam_stitch_edges: garment_seam_edges.len(),
         },
         surface: surface.report.clone(),
         timings,
@@ -509,7 +566,58 @@ pub fn plan(
         surface,
         report,
         machine_files,
+        garment_seam_edges,
     })
+}
+
+/// The boundary edges of the stitch mesh that lie along the garment's seams on M̃: nearer to a
+/// seam edge of M̃'s boundary than to any other boundary edge (the seam's vertices keep their
+/// numbers through the cuts and M̃; both sides of each seam count).
+fn garment_seam_edges(design: &Design, surface: &SurfacePlan) -> Result<Vec<[u32; 2]>, PlanError> {
+    if design.seams.is_empty() {
+        return Ok(Vec::new());
+    }
+    let key = |a: u32, b: u32| if a < b { [a, b] } else { [b, a] };
+    let mut seam_edges: Vec<[u32; 2]> = design
+        .seams
+        .iter()
+        .flat_map(|seam| seam.sides.iter())
+        .flat_map(|side| side.windows(2).map(|w| key(w[0], w[1])))
+        .collect();
+    seam_edges.sort_unstable();
+    let tilde = &surface.mesh_tilde;
+    let adjacency = Adjacency::new(tilde).map_err(FieldError::from)?;
+    let boundary: Vec<Segment> = adjacency
+        .edges
+        .iter()
+        .enumerate()
+        .filter(|&(e, _)| adjacency.is_boundary_edge(e as u32))
+        .map(|(_, &[a, b])| {
+            (
+                tilde.positions[a as usize],
+                tilde.positions[b as usize],
+                seam_edges.binary_search(&[a, b]).is_ok(),
+            )
+        })
+        .collect();
+    let mut edges: Vec<[u32; 2]> = surface
+        .stitch_mesh
+        .faces
+        .iter()
+        .flat_map(|f| (0..f.len()).map(move |k| key(f[k], f[(k + 1) % f.len()])))
+        .collect();
+    edges.sort_unstable();
+    // Boundary edges: used by one stitch only.
+    let stitch_boundary: Vec<[u32; 2]> = edges
+        .chunk_by(|a, b| a == b)
+        .filter(|run| run.len() == 1)
+        .map(|run| run[0])
+        .collect();
+    Ok(edges_nearest_seam(
+        &surface.stitch_mesh.vertices,
+        stitch_boundary,
+        &boundary,
+    ))
 }
 
 /// The float limit: the smallest `max_float` of the machines the design targets.
@@ -556,6 +664,13 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
         OutputFile {
             name: "field.ply".into(),
             bytes: mesh::format_ply_with_distance(
+                &plan.surface.field.mesh,
+                &plan.surface.field.distance,
+            ),
+        },
+        OutputFile {
+            name: "field_compensated.ply".into(),
+            bytes: mesh::format_ply_with_distance(
                 &plan.surface.mesh_tilde,
                 &plan.surface.distance_tilde,
             ),
@@ -570,10 +685,11 @@ pub fn write_plan(plan: &Plan, dir: &Path) -> Result<PlanSummary, PlanError> {
         },
         OutputFile {
             name: "knitting_map.png".into(),
-            bytes: render::knitting_map_png_with_seams(
+            bytes: render::knitting_map_png_with_marks(
                 &plan.surface.map,
                 &RenderOptions::default(),
                 &plan.surface.report.tiling.seam_edges,
+                &plan.garment_seam_edges,
             )?,
         },
         OutputFile {

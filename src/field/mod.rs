@@ -3,7 +3,6 @@
 //! - [`compute_distance`]: the field from a [`FieldSource`] (signed for a plane source).
 //! - [`frames::triangle_frames`]: course (∇F) / wale (n × ∇F) directions per triangle.
 
-pub mod bench;
 pub mod check;
 pub mod error;
 pub mod fan;
@@ -18,7 +17,9 @@ pub mod wave;
 pub use check::{straight_line_check, StraightLineCheck};
 pub use error::FieldError;
 pub use frames::{triangle_frames, Frame};
-pub use prepare::{prepare_field, CutReport, FieldReport, PreparedField};
+pub use prepare::{
+    prepare_deformed_field, prepare_field, CutReport, DeformedField, FieldReport, PreparedField,
+};
 pub use source::{FieldSource, ResolvedSource};
 
 use crate::mesh::{Adjacency, TriMesh};

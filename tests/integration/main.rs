@@ -3,8 +3,10 @@
 #[macro_use]
 mod util;
 
+mod console;
 mod daemon;
 mod design;
+mod elastic;
 mod field;
 mod hil;
 mod machine;

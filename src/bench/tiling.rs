@@ -10,8 +10,9 @@ use crate::field::{compute_distance, triangle_frames, FieldSource};
 use crate::knitmap::{KnittingMap, StitchMesh};
 use crate::mesh::shapes::Hemisphere;
 
-use super::synthetic::{dome_heights, triple_peak_heights, SyntheticSheet};
-use super::{floats, tile, PatternLibrary, SeamMode, TilingOptions};
+use crate::material::PatternLibrary;
+use crate::tiling::synthetic::{dome_heights, triple_peak_heights, SyntheticSheet};
+use crate::tiling::{floats, tile, SeamMode, TilingOptions};
 
 /// Options of `knitd bench tiling`.
 #[derive(Debug, clap::Args)]
@@ -173,12 +174,12 @@ fn bench_compensation(args: &Args, lib: &PatternLibrary) -> miette::Result<()> {
         timed(|| solve_inverse_geometry(&mesh, &frames, &scales, &CompensateOptions::default()));
     let solved = solved?;
     println!(
-        "compensation: {} triangles, {} vertices: {wall:.3} s (cpu {}), {} iterations, last move {:.2e} mm",
+        "compensation: {} triangles, {} vertices: {wall:.3} s (cpu {}), {} iterations, residual {:.2e} mm",
         mesh.triangle_count(),
         mesh.vertex_count(),
         cpu_text(cpu),
         solved.iterations,
-        solved.last_move_mm
+        solved.residual_mm
     );
     Ok(())
 }

@@ -1,5 +1,5 @@
 //! `knitd bench field`: the speed of the geodesic field (window propagation, see
-//! [`super::geodesic`]) on the garments issue 10 names — hemispheres of about 20k and 280k
+//! [`crate::field::geodesic`]) on the garments issue 10 names — hemispheres of about 20k and 280k
 //! triangles (the second is the compensation stream's r = 300 mm, 2 mm case), the triple peak
 //! and a saddle — from a boundary point and from the whole boundary. Prints wall-clock seconds,
 //! the thread's CPU seconds (the machine is shared: wall time includes waiting for a core),
@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 
-use super::{compute_distance, straight_line_check, FieldSource};
+use crate::field::{compute_distance, straight_line_check, FieldSource};
 use crate::mesh::shapes::{Hemisphere, TriplePeak};
 use crate::mesh::TriMesh;
 
