@@ -3,12 +3,16 @@
 //! triangles (the second is the compensation stream's r = 300 mm, 2 mm case), the triple peak
 //! and a saddle — from a boundary point and from the whole boundary. Prints wall-clock seconds,
 //! the thread's CPU seconds (the machine is shared: wall time includes waiting for a core),
-//! windows, merges, repairs and the straight-line check. A benchmark, not a test.
+//! the issue's time limit, windows and merges, the outside exact reference's time on the same
+//! mesh (PyPI gdist, Kirsanov's MMP in C++; `--no-gdist` leaves it out) with knitd's mean and
+//! max error against it (of the largest distance), and the straight-line check (vertices below
+//! / checked). A benchmark, not a test.
 
 use std::time::Instant;
 
 use nalgebra::Vector3;
 
+use super::gdist::exact_distances;
 use crate::field::{compute_distance, straight_line_check, FieldSource};
 use crate::mesh::shapes::{Hemisphere, TriplePeak};
 use crate::mesh::TriMesh;
@@ -22,6 +26,9 @@ pub struct Args {
     /// Only the cases whose name contains this text.
     #[arg(long)]
     pub only: Option<String>,
+    /// Do not run the outside exact reference (PyPI gdist) beside knitd.
+    #[arg(long)]
+    pub no_gdist: bool,
 }
 
 /// CPU time of the calling thread in seconds (Linux; `None` elsewhere).
@@ -57,53 +64,88 @@ fn saddle(edge: f64) -> TriMesh {
     TriMesh::new(positions, triangles)
 }
 
-/// Runs the field benchmark and prints its figures.
+/// One benchmark case: a garment, a source and the issue's time limit for its size.
+struct Case {
+    name: &'static str,
+    mesh: TriMesh,
+    source: FieldSource,
+    /// Issue 10: a 20k-triangle garment's field in under 0.2 s, a 280k-triangle one's in 2 s.
+    limit_s: f64,
+}
+
+/// Runs the field benchmark and prints its figures: knitd's time beside the issue's limit and
+/// beside the outside exact reference (gdist) on the same mesh, and knitd's error against it.
 pub fn run(args: Args) -> miette::Result<()> {
     let hemisphere = |radius_mm: f64, edge_mm: f64| Hemisphere { radius_mm, edge_mm }.build();
-    let cases: Vec<(&str, TriMesh, FieldSource)> = vec![
-        (
-            "hemisphere-20k-point",
-            hemisphere(300.0, 7.5)?,
-            FieldSource::Point(Vector3::new(300.0, 0.0, 0.0)),
-        ),
-        (
-            "hemisphere-20k-boundary",
-            hemisphere(300.0, 7.5)?,
-            FieldSource::Boundary,
-        ),
-        (
-            "triple-peak-20k-corner",
-            TriplePeak {
+    let rim = || FieldSource::Point(Vector3::new(300.0, 0.0, 0.0));
+    let cases = vec![
+        Case {
+            name: "hemisphere-20k-point",
+            mesh: hemisphere(300.0, 7.5)?,
+            source: rim(),
+            limit_s: 0.2,
+        },
+        Case {
+            name: "hemisphere-20k-boundary",
+            mesh: hemisphere(300.0, 7.5)?,
+            source: FieldSource::Boundary,
+            limit_s: 0.2,
+        },
+        Case {
+            name: "triple-peak-20k-corner",
+            mesh: TriplePeak {
                 edge_mm: 2.0,
                 ..TriplePeak::default()
             }
             .build()?,
-            FieldSource::Point(Vector3::new(-100.0, -100.0, 0.0)),
-        ),
-        (
-            "saddle-20k-point",
-            saddle(2.0),
-            FieldSource::Point(Vector3::new(0.0, 37.0, 0.0)),
-        ),
-        (
-            "hemisphere-283k-point",
-            hemisphere(300.0, 2.0)?,
-            FieldSource::Point(Vector3::new(300.0, 0.0, 0.0)),
-        ),
-        (
-            "hemisphere-283k-boundary",
-            hemisphere(300.0, 2.0)?,
-            FieldSource::Boundary,
-        ),
+            source: FieldSource::Point(Vector3::new(-100.0, -100.0, 0.0)),
+            limit_s: 0.2,
+        },
+        Case {
+            name: "saddle-20k-point",
+            mesh: saddle(2.0),
+            source: FieldSource::Point(Vector3::new(0.0, 37.0, 0.0)),
+            limit_s: 0.2,
+        },
+        Case {
+            name: "hemisphere-283k-point",
+            mesh: hemisphere(300.0, 2.0)?,
+            source: rim(),
+            limit_s: 2.0,
+        },
+        Case {
+            name: "hemisphere-283k-boundary",
+            mesh: hemisphere(300.0, 2.0)?,
+            source: FieldSource::Boundary,
+            limit_s: 2.0,
+        },
     ];
+    let scratch = tempfile::tempdir()
+        .map_err(|e| miette::miette!("cannot make a folder for the gdist files: {e}"))?;
     println!(
-        "{:<26} {:>9} {:>9} {:>9} {:>10} {:>8} {:>8} {:>12}",
-        "case", "triangles", "wall s", "cpu s", "windows", "merged", "repaired", "below line"
+        "{:<25} {:>9} {:>8} {:>8} {:>7} {:>9} {:>9} {:>8} {:>9} {:>9} {:>11}",
+        "case",
+        "triangles",
+        "wall s",
+        "cpu s",
+        "limit s",
+        "windows",
+        "merged",
+        "gdist s",
+        "mean err",
+        "max err",
+        "below line"
     );
-    for (name, mesh, source) in cases {
-        if args.only.as_deref().is_some_and(|o| !name.contains(o)) {
+    for case in cases {
+        if args.only.as_deref().is_some_and(|o| !case.name.contains(o)) {
             continue;
         }
+        let Case {
+            name,
+            mesh,
+            source,
+            limit_s,
+        } = case;
         let mut best: Option<(f64, Option<f64>)> = None;
         let mut field = None;
         for _ in 0..args.repeat.max(1) {
@@ -121,17 +163,47 @@ pub fn run(args: Args) -> miette::Result<()> {
             continue;
         };
         let check = straight_line_check(&mesh, &field.source, &field.distance);
+        // The outside reference on the same mesh and source (skipped with --no-gdist; a missing
+        // gdist is said on the line, the bench goes on).
+        let (gdist_s, mean, max) = if args.no_gdist {
+            ("-".to_string(), "-".to_string(), "-".to_string())
+        } else {
+            match exact_distances(scratch.path(), name, &mesh, &source) {
+                Ok(exact) => {
+                    let scale = exact.distance.iter().fold(0.0f64, |m, d| m.max(*d));
+                    let errors: Vec<f64> = field
+                        .distance
+                        .iter()
+                        .zip(&exact.distance)
+                        .map(|(f, e)| (f.abs() - e).abs() / scale.max(f64::MIN_POSITIVE))
+                        .collect();
+                    let mean = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+                    let max = errors.iter().fold(0.0f64, |m, e| m.max(*e));
+                    (
+                        format!("{:.3}", exact.seconds),
+                        format!("{:.4}%", 100.0 * mean),
+                        format!("{:.4}%", 100.0 * max),
+                    )
+                }
+                Err(e) => {
+                    eprintln!("{name}: {e:?}");
+                    ("n/a".to_string(), "n/a".to_string(), "n/a".to_string())
+                }
+            }
+        };
         println!(
-            "{:<26} {:>9} {:>9.3} {:>9} {:>10} {:>8} {:>8} {:>5}/{:<6}",
+            "{:<25} {:>9} {:>8.3} {:>8} {:>7.1} {:>9} {:>9} {:>8} {:>9} {:>9} {:>11}",
             name,
             mesh.triangle_count(),
             wall,
             cpu.map_or("n/a".to_string(), |c| format!("{c:.3}")),
+            limit_s,
             field.stats.windows,
             field.stats.merges,
-            field.stats.repaired,
-            check.vertices_below,
-            check.vertices_checked,
+            gdist_s,
+            mean,
+            max,
+            format!("{}/{}", check.vertices_below, check.vertices_checked),
         );
     }
     Ok(())

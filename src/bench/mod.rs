@@ -7,6 +7,7 @@
 //! clock and write files, which the pipeline modules they measure never do.
 
 pub mod field;
+pub mod gdist;
 pub mod pipeline;
 pub mod serial;
 pub mod tiling;

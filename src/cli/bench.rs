@@ -26,7 +26,6 @@ pub fn run(args: Args) -> miette::Result<()> {
         Case::Pipeline(a) => crate::bench::pipeline::run(a),
         Case::Tiling(a) => crate::bench::tiling::run(a),
         Case::Serial(a) => crate::bench::serial::run(a),
-    /// The geodesic field on 20k- and 280k-triangle garments (wall and CPU seconds, windows).
-    Field(crate::bench::field::Args),
+        Case::Field(a) => crate::bench::field::run(a),
     }
 }

@@ -143,6 +143,11 @@ fn local(tri: &[u32; 3], v: u32) -> usize {
     tri.iter().position(|&x| x == v).unwrap_or(0)
 }
 
+/// `a > b`, false when either is NaN: `!exceeds(…)` rejects NaN lengths too.
+fn exceeds(a: f64, b: f64) -> bool {
+    a > b
+}
+
 /// Whether `d` is a real improvement on `current` (rounding noise is not).
 fn improves(d: f64, current: f64) -> bool {
     d < current - 1e-12 * d.max(1.0)
@@ -381,7 +386,7 @@ impl Solver<'_> {
             wave = wave.mirrored(len);
             third = third.map(|(v, x, y)| (v, len - x, y));
         }
-        if !(hi - lo > 1e-12 * len) {
+        if !exceeds(hi - lo, 1e-12 * len) {
             return;
         }
         if self.dominated(h, e, lo, hi, &wave, third) {
@@ -456,7 +461,7 @@ impl Solver<'_> {
     fn propagate_window(&mut self, w: &Window) {
         let (g, k) = (w.face as usize, w.edge as usize);
         let EdgeLayout { len, rx, ry } = self.layouts.edges[g][k];
-        if !(ry > 0.0) {
+        if !exceeds(ry, 0.0) {
             return; // a degenerate face lets no path through
         }
         let tri = self.mesh.triangles[g];
@@ -569,7 +574,7 @@ impl Solver<'_> {
             for &(lo, hi) in shadow.iter().flatten() {
                 let b1 = lo.max(corner.start) - corner.start;
                 let b2 = hi.min(corner.start + corner.angle) - corner.start;
-                if !(b2 > b1) || !(lay.ry > 0.0) {
+                if !exceeds(b2, b1) || !exceeds(lay.ry, 0.0) {
                     continue;
                 }
                 let x1 = edge_point(&lay, b1, corner.angle);
@@ -652,7 +657,7 @@ impl Solver<'_> {
         }
         for k in 0..3 {
             let lay = self.layouts.edges[f][k];
-            if !(lay.len > 0.0) {
+            if !exceeds(lay.len, 0.0) {
                 continue;
             }
             // Corner k + m of the face in the layout of edge k, then in the frame seen from the

@@ -329,18 +329,31 @@ mod tests {
                 }
             }
         }
-        // A point wave and a line wave (from a source segment's end and inside) merge too.
+        // A point wave and a line wave (from a source segment's end and inside) merge too: the
+        // point wave is kept, its fan of rays (source below the union of the two windows)
+        // reaching all the parallel rays of the line wave reached.
         let line = Wave::Line {
             nx: 0.0,
             ny: 1.0,
             k: 30.0,
         };
         let point = Wave::Point {
-            x: -0.5,
+            x: 0.5,
             y: -30.0,
             sigma: 0.0,
         };
         let (_, _, m, excess) = merge((0.0, 1.0, &line), (0.8, 2.0, &point), 0.1).expect("close");
+        assert!(
+            matches!(m, Wave::Point { .. }),
+            "the point wave is kept: {m:?}"
+        );
+        // A fan cannot stand for parallel rays it does not enclose (a source off to the side).
+        let aside = Wave::Point {
+            x: -0.5,
+            y: -30.0,
+            sigma: 0.0,
+        };
+        assert!(merge((0.0, 1.0, &line), (0.8, 2.0, &aside), 0.1).is_none());
         for i in 0..=20 {
             let x = 2.0 * i as f64 / 20.0;
             let real = match (x <= 1.0, x >= 0.8) {

@@ -82,51 +82,13 @@ knitd_test!(field_of_a_read_mesh_is_written_as_ply, |dir| {
 // The geodesic field against the outside reference: PyPI `gdist` (Kirsanov's exact MMP), run by
 // tests/reference/gdist_field.py on the same mesh and source, written into the test's folder.
 
-/// Fails the test with a clear message when python3 or gdist is missing (no silent skip).
-fn gdist_reference(dir: &Path, name: &str, mesh: &TriMesh, source: serde_json::Value) -> Vec<f64> {
-    let input = dir.join(format!("{name}.in.json"));
-    let output = dir.join(format!("{name}.out.json"));
-    let json = serde_json::json!({
-        "vertices": mesh.positions.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),
-        "triangles": mesh.triangles,
-        "source": source,
-        "subdivide": 8,
-    });
-    std::fs::write(&input, json.to_string()).expect("write the reference input");
-    let script = crate::util::repo_root().join("tests/reference/gdist_field.py");
-    let run = std::process::Command::new("python3")
-        .arg(&script)
-        .arg(&input)
-        .arg(&output)
-        .output();
-    let run = match run {
-        Ok(run) => run,
-        Err(e) => panic!(
-            "the outside geodesic reference needs python3 ({e}); install Python 3 and \
-             `python3 -m pip install \"numpy<2\" gdist` (as .ci/run does)"
-        ),
-    };
-    assert!(
-        run.status.success(),
-        "the outside geodesic reference failed ({}): {}\ninstall it with \
-         `python3 -m pip install \"numpy<2\" gdist` (as .ci/run does)",
-        run.status,
-        String::from_utf8_lossy(&run.stderr)
-    );
-    let text = std::fs::read_to_string(&output).expect("reference output");
-    let parsed: serde_json::Value = serde_json::from_str(&text).expect("reference JSON");
-    let distance: Vec<f64> = parsed["distance"]
-        .as_array()
-        .expect("a distance list")
-        .iter()
-        .map(|d| d.as_f64().expect("a number"))
-        .collect();
-    assert_eq!(
-        distance.len(),
-        mesh.vertex_count(),
-        "{name}: one value per vertex"
-    );
-    distance
+/// The exact distances by the outside reference; fails the test with the install hint when
+/// python3 or gdist is missing (no silent skip).
+fn gdist_reference(dir: &Path, name: &str, mesh: &TriMesh, source: &FieldSource) -> Vec<f64> {
+    match knitd::bench::gdist::exact_distances(dir, name, mesh, source) {
+        Ok(reference) => reference.distance,
+        Err(e) => panic!("{name}: {e:?}"),
+    }
 }
 
 /// The source's points and segments in space, from the field's own resolution.
@@ -150,20 +112,10 @@ fn source_pieces(mesh: &TriMesh, s: &ResolvedSource) -> Vec<(Vector3<f64>, Vecto
 /// the figures and asserts the issue's limits: mean ≤ 0.5 %, max ≤ 1.5 % of the largest
 /// distance, no vertex below its straight-line distance to the source.
 fn assert_exact(dir: &Path, name: &str, mesh: &TriMesh, source: FieldSource) {
-    let spec = match &source {
-        FieldSource::Boundary => serde_json::json!({"kind": "boundary"}),
-        FieldSource::Vertices(chain) => serde_json::json!({"kind": "vertices", "chain": chain}),
-        FieldSource::Plane { point, normal } => serde_json::json!({
-            "kind": "plane",
-            "point": [point.x, point.y, point.z],
-            "normal": [normal.x, normal.y, normal.z],
-        }),
-        FieldSource::Point(p) => serde_json::json!({"kind": "point", "point": [p.x, p.y, p.z]}),
-    };
     let start = std::time::Instant::now();
     let field = compute_distance(mesh, &source).expect("field");
     let seconds = start.elapsed().as_secs_f64();
-    let reference = gdist_reference(dir, name, mesh, spec);
+    let reference = gdist_reference(dir, name, mesh, &source);
     let scale = reference.iter().fold(0.0f64, |m, d| m.max(*d));
     assert!(scale > 0.0, "{name}: the reference is all zero");
     let errors: Vec<f64> = field

@@ -16,12 +16,13 @@ gdist only takes vertices as sources, so the mesh is refined without changing it
 a point inside an edge becomes a vertex by splitting the edge, a plane crossing becomes a chain
 of edges by splitting the crossed edges, and every source edge is split into K pieces so that
 the distance to its vertices approaches the distance to the curve (within half a piece).
-OUTPUT.json gets {"distance": [...]} for the input's vertices (unsigned) and the refinement's
-figures.
+OUTPUT.json gets {"distance": [...]} for the input's vertices (unsigned), the refinement's
+figures and the seconds gdist took (`knitd bench field` prints them beside knitd's).
 """
 import json
 import math
 import sys
+import time
 
 try:
     import numpy as np
@@ -140,12 +141,14 @@ def main():
     mesh = Mesh(data["vertices"], data["triangles"])
     n = len(mesh.v)
     sources = resolve(mesh, data["source"], int(data.get("subdivide", 8)))
+    start = time.perf_counter()
     distance = gdist.compute_gdist(
         np.array(mesh.v, dtype=np.float64),
         np.array(mesh.f, dtype=np.int32),
         source_indices=np.array(sources, dtype=np.int32),
         target_indices=np.arange(n, dtype=np.int32),
     )
+    seconds = time.perf_counter() - start
     with open(sys.argv[2], "w") as f:
         json.dump(
             {
@@ -153,6 +156,7 @@ def main():
                 "source_vertices": len(sources),
                 "refined_vertices": len(mesh.v),
                 "refined_triangles": len(mesh.f),
+                "seconds": seconds,
             },
             f,
         )
