@@ -110,27 +110,9 @@ pub enum CompensateError {
     #[diagnostic(transparent)]
     Pattern(#[from] PatternError),
 
-    #[error("the field source could not be placed on the inverse geometry M̃")]
-    #[diagnostic(help(
-        "the source did not resolve on the garment; check [field] source in design.toml"
-    ))]
-    SourceLost,
-
     #[error(transparent)]
     #[diagnostic(transparent)]
     Field(#[from] crate::field::FieldError),
-
-    #[error(transparent)]
-    #[diagnostic(transparent)]
-    Stitch(#[from] crate::stitch::StitchError),
-
-    #[error(transparent)]
-    #[diagnostic(transparent)]
-    Courses(#[from] crate::courses::CourseError),
-
-    #[error(transparent)]
-    #[diagnostic(transparent)]
-    Tiling(#[from] crate::tiling::TilingError),
 }
 
 /// Anything that gives a triangle's course direction (∇F): the field stage's frames, or a bare
@@ -151,62 +133,7 @@ impl CourseDirection for crate::field::Frame {
     }
 }
 
-/// Options of the compensation (`[compensation]` of `design.toml`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CompensateOptions {
-    /// Build M̃ at all (off: the stitch mesh is built on M, for comparisons).
-    pub enabled: bool,
-    /// Most local/global iterations.
-    pub max_iterations: usize,
-    /// Stop when one more iteration would move no vertex by more than this fraction of the
-    /// bounding-box diagonal.
-    pub tolerance: f64,
-}
-
-impl Default for CompensateOptions {
-    fn default() -> Self {
-        CompensateOptions {
-            enabled: true,
-            max_iterations: 50,
-            tolerance: 1e-6,
-        }
-    }
-}
-
-impl CompensateOptions {
-    /// The most iterations a design may ask for: far more than any garment needs, few enough
-    /// that a wrong value cannot keep a planner busy for hours.
-    pub const MAX_ITERATIONS: usize = 10_000;
-    /// The range of `tolerance` (a fraction of the garment's size): below, rounding decides;
-    /// above, M̃ would be off by more than a stitch on a garment of a few hundred mm.
-    pub const TOLERANCE_RANGE: (f64, f64) = (1e-12, 1e-3);
-
-    /// Checks the options; the error names the field and says what is wrong (one sentence).
-    pub fn validate(&self) -> Result<(), CompensateError> {
-        if !(1..=Self::MAX_ITERATIONS).contains(&self.max_iterations) {
-            return Err(CompensateError::BadOption {
-                key: "max_iterations",
-                problem: format!(
-                    "{}, not between 1 and {}",
-                    self.max_iterations,
-                    Self::MAX_ITERATIONS
-                ),
-            });
-        }
-        let (lo, hi) = Self::TOLERANCE_RANGE;
-        if !(self.tolerance >= lo && self.tolerance <= hi) {
-            return Err(CompensateError::BadOption {
-                key: "tolerance",
-                problem: format!(
-                    "{}, not a fraction of the garment's size between {lo:e} and {hi:e}",
-                    self.tolerance
-                ),
-            });
-        }
-        Ok(())
-    }
-}
+pub use crate::design::CompensateOptions;
 
 /// The result of [`solve_inverse_geometry`].
 #[derive(Debug, Clone)]
@@ -227,19 +154,6 @@ pub struct InverseGeometry {
     pub rejected_extrapolations: usize,
     /// Triangles whose course direction was (nearly) normal to them; their first edge was used.
     pub fallback_frames: usize,
-    /// Where the time went.
-    pub timings: SolveTimings,
-}
-
-/// Seconds spent in the parts of [`solve_inverse_geometry`] (for benchmarks; not part of any
-/// plan file but `report.json`'s `timings`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct SolveTimings {
-    /// Targets, incidence and the sparse Cholesky factorisation.
-    pub setup_s: f64,
-    pub local_s: f64,
-    pub global_s: f64,
-    pub anderson_s: f64,
 }
 
 /// A point on a triangle of M (or M̃: they share connectivity).

@@ -14,8 +14,6 @@
 //! iteration, in mm; the solve stops when it is at most `tolerance` × the bounding-box
 //! diagonal. The result is G(x) of the last iterate.
 
-use std::time::Instant;
-
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::Llt;
 use faer::sparse::{SparseColMat, Triplet};
@@ -24,7 +22,7 @@ use nalgebra::{Matrix2, Matrix2x3, Matrix3, Matrix3x2, Vector2, Vector3};
 
 use super::anderson::Anderson;
 use super::parallel::{self, for_each_chunk, run_jobs};
-use super::{CompensateError, CompensateOptions, CourseDirection, InverseGeometry, SolveTimings};
+use super::{CompensateError, CompensateOptions, CourseDirection, InverseGeometry};
 use crate::mesh::TriMesh;
 
 /// Iterates Anderson acceleration extrapolates from (Peng et al. use 5–6).
@@ -418,12 +416,12 @@ pub fn solve_inverse_geometry<F: CourseDirection>(
     options: &CompensateOptions,
 ) -> Result<InverseGeometry, CompensateError> {
     check_inputs(mesh, frames, per_triangle_scale)?;
-    options.validate()?;
-    let mut timings = SolveTimings::default();
-    let clock = Instant::now();
+    options.validate().map_err(|e| CompensateError::BadOption {
+        key: e.key,
+        problem: e.problem,
+    })?;
     let (targets, fallback_frames) = targets(mesh, frames, per_triangle_scale);
     let system = System::new(mesh, targets)?;
-    timings.setup_s = clock.elapsed().as_secs_f64();
 
     let tolerance_mm = options.tolerance * bounding_diagonal(mesh);
     let dim = 3 * mesh.vertex_count();
@@ -438,27 +436,20 @@ pub fn solve_inverse_geometry<F: CourseDirection>(
     let mut rq_candidate = vec![[0.0; 9]; mesh.triangle_count()];
     let mut anderson = Anderson::new(dim, ANDERSON_WINDOW);
 
-    let lap = Instant::now();
     let mut energy = system.local(&x, &mut rq);
-    timings.local_s += lap.elapsed().as_secs_f64();
     let initial_energy = energy;
     let mut iterations = 0;
     let mut residual = f64::INFINITY;
     let mut rejected = 0;
     while iterations < options.max_iterations {
         iterations += 1;
-        let lap = Instant::now();
         system.global(&rq, &mut g);
-        timings.global_s += lap.elapsed().as_secs_f64();
         residual = max_move(&g, &x);
         if residual <= tolerance_mm || iterations == options.max_iterations {
             x.copy_from_slice(&g);
             break;
         }
-        let lap = Instant::now();
         anderson.propose(&x, &g, &mut candidate);
-        timings.anderson_s += lap.elapsed().as_secs_f64();
-        let lap = Instant::now();
         let candidate_energy = system.local(&candidate, &mut rq_candidate);
         if candidate_energy < energy {
             std::mem::swap(&mut x, &mut candidate);
@@ -471,7 +462,6 @@ pub fn solve_inverse_geometry<F: CourseDirection>(
             x.copy_from_slice(&g);
             energy = system.local(&x, &mut rq);
         }
-        timings.local_s += lap.elapsed().as_secs_f64();
     }
     let mut out = mesh.clone();
     out.positions = x
@@ -488,7 +478,6 @@ pub fn solve_inverse_geometry<F: CourseDirection>(
         energy,
         rejected_extrapolations: rejected,
         fallback_frames,
-        timings,
     })
 }
 

@@ -7,9 +7,9 @@ use nalgebra::Vector3;
 use super::error::DesignError;
 use super::garment::invalid;
 use super::material::MaterialSpec;
+use super::CompensateOptions;
+use super::FieldSource;
 use super::{KnittingSettings, MachineSettings};
-use crate::compensate::{CompensateError, CompensateOptions};
-use crate::field::FieldSource;
 use crate::mesh::TriMesh;
 
 /// Finer than any knitting machine's stitch.
@@ -147,12 +147,9 @@ pub(super) fn material(
 pub(super) fn compensation(path: &Path, options: &CompensateOptions) -> Result<(), DesignError> {
     let help =
         "remove the key to use its default, which suits garments of every size (docs/patterns.md)";
-    options.validate().map_err(|e| match e {
-        CompensateError::BadOption { key, problem } => {
-            invalid(path, &format!("compensation.{key}"), &problem, help)
-        }
-        other => invalid(path, "compensation", &other.to_string(), help),
-    })
+    options
+        .validate()
+        .map_err(|e| invalid(path, &format!("compensation.{}", e.key), &e.problem, help))
 }
 
 pub(super) fn targets(path: &Path, machine: &MachineSettings) -> Result<(), DesignError> {

@@ -7,7 +7,7 @@ use knitd::field::{
     compute_distance, prepare_field, straight_line_check, FieldSource, ResolvedSource,
 };
 use knitd::mesh::shapes::{Hemisphere, Sleeve, TriplePeak};
-use knitd::mesh::{check_topology, read_obj, write_ply_with_distance, TriMesh};
+use knitd::mesh::{check_topology, format_ply_with_distance, parse_obj, TriMesh};
 use nalgebra::Vector3;
 
 knitd_test!(shape_command_exports_disks, |dir| {
@@ -28,7 +28,7 @@ knitd_test!(shape_command_exports_disks, |dir| {
             .output()
             .expect("run knitd shape");
         assert!(status.status.success(), "{name}: {status:?}");
-        let mesh = read_obj(&out).expect("reads back");
+        let mesh = read_obj(&out);
         let report = check_topology(&mesh).expect("clean mesh");
         assert!(report.is_disk(), "{name}: {report:?}");
         assert_eq!(report.boundary_loops, 1, "{name}");
@@ -62,12 +62,16 @@ knitd_test!(field_of_a_read_mesh_is_written_as_ply, |dir| {
         .status()
         .expect("run knitd shape");
     assert!(status.success());
-    let mesh = read_obj(&obj).expect("reads");
+    let mesh = read_obj(&obj);
     let source = FieldSource::Point(Vector3::new(-100.0, 0.0, 0.0));
     let prepared = prepare_field(&mesh, &source, 3.0).expect("prepared");
     assert!(!prepared.cuts.is_empty(), "the peaks need cuts");
     let ply = dir.join("field.ply");
-    write_ply_with_distance(&ply, &prepared.mesh, &prepared.distance).expect("writes");
+    std::fs::write(
+        &ply,
+        format_ply_with_distance(&prepared.mesh, &prepared.distance),
+    )
+    .expect("writes");
     let bytes = std::fs::read(&ply).expect("reads ply");
     let header = String::from_utf8_lossy(&bytes[..400.min(bytes.len())]).to_string();
     assert!(header.starts_with("ply\nformat binary_little_endian 1.0\n"));
@@ -77,6 +81,12 @@ knitd_test!(field_of_a_read_mesh_is_written_as_ply, |dir| {
     )));
     assert!(header.contains("property float distance\n"));
 });
+
+/// An OBJ file this test wrote, parsed.
+fn read_obj(path: &std::path::Path) -> knitd::mesh::TriMesh {
+    let text = std::fs::read_to_string(path).expect("read the OBJ back");
+    parse_obj(&text, &path.display().to_string()).expect("parses")
+}
 
 // ---------------------------------------------------------------------------------------------
 // The geodesic field against the outside reference: PyPI `gdist` (Kirsanov's exact MMP), run by
@@ -112,9 +122,7 @@ fn source_pieces(mesh: &TriMesh, s: &ResolvedSource) -> Vec<(Vector3<f64>, Vecto
 /// the figures and asserts the issue's limits: mean ≤ 0.5 %, max ≤ 1.5 % of the largest
 /// distance, no vertex below its straight-line distance to the source.
 fn assert_exact(dir: &Path, name: &str, mesh: &TriMesh, source: FieldSource) {
-    let start = std::time::Instant::now();
     let field = compute_distance(mesh, &source).expect("field");
-    let seconds = start.elapsed().as_secs_f64();
     let reference = gdist_reference(dir, name, mesh, &source);
     let scale = reference.iter().fold(0.0f64, |m, d| m.max(*d));
     assert!(scale > 0.0, "{name}: the reference is all zero");
@@ -149,7 +157,7 @@ fn assert_exact(dir: &Path, name: &str, mesh: &TriMesh, source: FieldSource) {
         }
     }
     eprintln!(
-        "{name}: {} triangles, field {seconds:.3} s ({} windows, {} merged, {} repaired): mean \
+        "{name}: {} triangles, field ({} windows, {} merged, {} repaired): mean \
          {:.4} %, max {:.4} % of {scale:.1} mm (worst vertex {worst}: {:.3} vs gdist {:.3} mm), \
          {below} vertices below the straight line",
         mesh.triangle_count(),
