@@ -164,15 +164,32 @@ fn validate(mesh: &TriMesh, distance: &[f64], s_w: f64, s_h: f64) -> Result<(), 
 /// one level lower. The isocurve of that level then runs along them, so the source curve is a
 /// wale curve too and the band between the source and the first isocurve gets stitches (the
 /// highest value is already covered: a vertex at F = k·s_w is on level k).
+///
+/// F / s_w within [`ON_LEVEL`] of an integer counts as that integer: an exact field computed
+/// through unfoldings puts a vertex that lies on a level (a boundary at F = 60 mm with
+/// s_w = 3 mm) a rounding hair to either side of it, and floor() must not split such vertices
+/// between two levels.
 fn vertex_levels(distance: &[f64], s_w: f64) -> Vec<i64> {
-    let fmin = distance.iter().cloned().fold(f64::INFINITY, f64::min);
-    let kmin = (fmin / s_w).floor();
-    let source_on_level = fmin.is_finite() && kmin * s_w == fmin;
+    let quotient = |f: f64| {
+        let q = f / s_w;
+        let r = q.round();
+        if (q - r).abs() <= ON_LEVEL * r.abs().max(1.0) {
+            r
+        } else {
+            q
+        }
+    };
+    let qmin = distance
+        .iter()
+        .map(|&f| quotient(f))
+        .fold(f64::INFINITY, f64::min);
+    let source_on_level = qmin.is_finite() && qmin.floor() == qmin;
     distance
         .iter()
         .map(|&f| {
-            let k = (f / s_w).floor() as i64;
-            if source_on_level && f == fmin {
+            let q = quotient(f);
+            let k = q.floor() as i64;
+            if source_on_level && q == qmin {
                 k - 1
             } else {
                 k
@@ -180,6 +197,10 @@ fn vertex_levels(distance: &[f64], s_w: f64) -> Vec<i64> {
         })
         .collect()
 }
+
+/// Relative distance of F / s_w from an integer below which a vertex counts as on that level
+/// (rounding of the field, many orders of magnitude below any stitch).
+pub const ON_LEVEL: f64 = 1e-9;
 
 /// Extracts, orients and samples the wale curves of `distance` (one value per mesh vertex, in
 /// mm, possibly signed) at every multiple of `s_w`, sampled at ≈ `s_h`. Curves come sorted by

@@ -162,7 +162,29 @@ fn triple_peak_point_source() {
         true,
     );
     check_knittable(&p);
-    // This design exercises the Appendix A operators (the checks above cover their output).
+    assert!(p.report.boundary_apex_pairs_to_quads > 0, "{:?}", p.report);
+}
+
+#[test]
+fn triple_peak_plane_source_exercises_the_appendix_a_operators() {
+    // With the exact field the corner point needs no support stitches any more (the old field's
+    // errors made it); a plane through the peaks does.
+    let p = plan(
+        Shape::TriplePeak(TriplePeak {
+            size_mm: 160.0,
+            height_mm: 50.0,
+            edge_mm: 4.0,
+        }),
+        FieldSource::Plane {
+            point: Vector3::zeros(),
+            normal: Vector3::new(1.0, 0.3, 0.0),
+        },
+        3.0,
+        2.0,
+        true,
+    );
+    check_knittable(&p);
+    // The checks above cover the operators' output.
     assert!(p.report.supports > 0, "{:?}", p.report);
     assert!(p.report.boundary_apex_pairs_to_quads > 0, "{:?}", p.report);
 }
