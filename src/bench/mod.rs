@@ -10,4 +10,5 @@ pub mod field;
 pub mod gdist;
 pub mod pipeline;
 pub mod serial;
+pub mod simulate;
 pub mod tiling;

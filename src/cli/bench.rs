@@ -19,6 +19,9 @@ pub enum Case {
     Serial(crate::bench::serial::Args),
     /// The geodesic field on 20k- and 280k-triangle garments (wall and CPU seconds, windows).
     Field(crate::bench::field::Args),
+    /// One cloth-simulation cycle at the paper's leggings scale (~16k triangles, 72 poses) and
+    /// at ~3k triangles: seconds, Newton iterations, linear solves.
+    Simulate(crate::bench::simulate::Args),
 }
 
 pub fn run(args: Args) -> miette::Result<()> {
@@ -27,5 +30,6 @@ pub fn run(args: Args) -> miette::Result<()> {
         Case::Tiling(a) => crate::bench::tiling::run(a),
         Case::Serial(a) => crate::bench::serial::run(a),
         Case::Field(a) => crate::bench::field::run(a),
+        Case::Simulate(a) => crate::bench::simulate::run(a),
     }
 }
