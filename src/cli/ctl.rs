@@ -62,8 +62,13 @@ pub enum CtlCommand {
     Back { id: String, courses: u32 },
     /// Continue at a knitting-map course.
     Jump { id: String, course: u32 },
-    /// Assist mode: the current course is done, show the next.
+    /// Assist mode: the current course is done, show the next. Serial mode: the operator did
+    /// what the session asked (power cycle, final blank pass).
     Step { id: String },
+    /// A late pass was ripped back: knit it again (in the plan's direction).
+    Reknit { id: String },
+    /// A late pass: keep it as knitted and go on.
+    Keep { id: String },
     /// Confirm resuming at the saved course.
     Confirm { id: String },
     /// Abort the job.
@@ -159,6 +164,8 @@ async fn execute(client: &ApiClient, command: CtlCommand, json: bool) -> Result<
         }
         CtlCommand::Jump { id, course } => Some(op(id, OperatorCommand::Jump { course: *course })),
         CtlCommand::Step { id } => Some(op(id, OperatorCommand::Step)),
+        CtlCommand::Reknit { id } => Some(op(id, OperatorCommand::Reknit)),
+        CtlCommand::Keep { id } => Some(op(id, OperatorCommand::KeepPass)),
         CtlCommand::Confirm { id } => Some(op(id, OperatorCommand::ConfirmResume)),
         CtlCommand::Cancel { id } => Some(op(id, OperatorCommand::Cancel)),
         _ => None,

@@ -8,8 +8,10 @@ use miette::IntoDiagnostic;
 use tokio::sync::{broadcast, mpsc};
 
 use crate::machine::brother::stream_file::read_needle_stream;
-use crate::machine::brother::{run_assist, run_job, KnitJob, KnitOutcome, Timeouts};
-use crate::machine::control::{KnitEvent, OperatorCommand};
+use crate::machine::brother::{
+    run_assist, run_job, BoardOptions, KnitJob, KnitOutcome, ResetMethod, Timeouts,
+};
+use crate::machine::control::{KnitEvent, OperatorCommand, Question};
 
 /// Options of `knitd knit`.
 #[derive(Debug, clap::Args)]
@@ -40,10 +42,19 @@ pub struct Args {
     /// Seconds without carriage movement while a line is out before the job stops (jam).
     #[arg(long, default_value_t = 600)]
     pub stall_seconds: u64,
+    /// How the board is reset before the job: dtr (pulse DTR: an Arduino Uno resets),
+    /// power-cycle (for boards that do not reset on DTR: you are asked to unplug and replug
+    /// it), none.
+    #[arg(long, default_value_t = ResetMethod::Dtr)]
+    pub reset: ResetMethod,
+    /// Milliseconds the board needs after a reset before it answers.
+    #[arg(long, default_value_t = 2000)]
+    pub boot_ms: u64,
 }
 
 const HELP: &str = "commands: p pause · r resume · b N back N courses · j N jump to course N · \
-                    y confirm resume · Enter next course (assist) · c cancel";
+                    y confirm resume / re-knit a late pass · k keep a late pass · d done (power \
+                    cycle, final pass) · Enter next course (assist) · c cancel";
 
 /// Parses one line typed by the operator.
 pub fn parse_command(line: &str, assist: bool) -> Option<OperatorCommand> {
@@ -56,6 +67,9 @@ pub fn parse_command(line: &str, assist: bool) -> Option<OperatorCommand> {
         "p" | "pause" => OperatorCommand::Pause,
         "r" | "resume" => OperatorCommand::Resume,
         "y" | "yes" | "confirm" => OperatorCommand::ConfirmResume,
+        "rk" | "reknit" => OperatorCommand::Reknit,
+        "k" | "keep" => OperatorCommand::KeepPass,
+        "d" | "done" => OperatorCommand::Step,
         "b" | "back" => OperatorCommand::Back {
             courses: number.unwrap_or(1),
         },
@@ -85,6 +99,13 @@ fn print_event(event: &KnitEvent, total: usize, yes: bool) {
                 );
             }
         }
+        KnitEvent::Question { question, text, .. } => match question {
+            Question::LatePass if yes => eprintln!("{text} (--yes: knitted again)"),
+            Question::LatePass => eprintln!("{text}. Type y to re-knit, k to keep."),
+            Question::FinalPass => eprintln!("{text} (or type d when done)."),
+            Question::PowerCycle if yes => eprintln!("{text} (--yes: going on)"),
+            Question::PowerCycle => eprintln!("{text}: type d when done."),
+        },
         KnitEvent::Instruction { text, .. } => eprintln!("{text}(Enter when done)"),
         KnitEvent::Paused { pass } => eprintln!("paused before pass {pass}"),
         KnitEvent::Resumed { pass } => eprintln!("resumed at pass {pass}"),
@@ -139,6 +160,11 @@ pub fn run(args: Args) -> miette::Result<()> {
         timeouts: Timeouts {
             stall: std::time::Duration::from_secs(args.stall_seconds),
             ..Timeouts::default()
+        },
+        board: BoardOptions {
+            reset: args.reset,
+            boot: std::time::Duration::from_millis(args.boot_ms),
+            ..BoardOptions::default()
         },
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()

@@ -1,7 +1,9 @@
 //! `knitd mock`: run the mock machine on a pseudo-terminal until interrupted.
 
-use std::io::Write;
+use std::io::{BufRead, Write};
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
 
 use miette::IntoDiagnostic;
 
@@ -27,10 +29,29 @@ pub struct Args {
     #[arg(long, default_value = "kh868")]
     pub machine: String,
     /// Inject a fault (repeatable): drop-frame@L, corrupt-crc@L, delay-req@L:MS, swallow-req@L,
-    /// dup-req@L, out-of-sequence@L, unplug@L:MS, jam@L, slow-host@L (L = line from 0).
+    /// dup-req@L, out-of-sequence@L, unplug@L:MS, jam@L, slow-host@L:MS, impatient@L:MS (L = line
+    /// from 0).
     #[arg(long = "fault")]
     pub faults: Vec<Fault>,
+    /// A position report every N encoder steps (1: every step, as the firmware does).
+    #[arg(long, default_value_t = 1)]
+    pub report_every: u32,
+    /// Simulate a board that does not reset when DTR is pulsed (it needs a power cycle).
+    #[arg(long)]
+    pub no_dtr_reset: bool,
+    /// Milliseconds the board takes to boot after a reset or power-up.
+    #[arg(long, default_value_t = 1000)]
+    pub boot_ms: u64,
+    /// The operator moves on after waiting this many milliseconds at a turn for the beep of
+    /// an accepted line (default: waits as long as it takes).
+    #[arg(long)]
+    pub patience_ms: Option<u64>,
 }
+
+/// What the operator at the mock can type on its standard input.
+const MOCK_HELP: &str =
+    "mock commands: clear-jam (free a jammed carriage) · power-cycle [MS] (unplug the board, \
+     plug it back in after MS, default 500)";
 
 pub fn run(args: Args) -> miette::Result<()> {
     let machine_code = match args.machine.parse::<u8>() {
@@ -54,7 +75,12 @@ pub fn run(args: Args) -> miette::Result<()> {
         record: args.record.clone(),
         link: args.link.clone(),
         transcript: args.transcript.clone(),
+        report_every: args.report_every.max(1),
+        dtr_reset: !args.no_dtr_reset,
+        boot: Duration::from_millis(args.boot_ms),
+        patience: args.patience_ms.map(Duration::from_millis),
     })?;
+    let mock = Arc::new(mock);
     let status = mock.status();
     // The pty path on stdout (one line) so scripts can read it; the rest goes to stderr.
     println!("{}", status.pty_path.display());
@@ -72,6 +98,23 @@ pub fn run(args: Args) -> miette::Result<()> {
         .enable_all()
         .build()
         .into_diagnostic()?;
+    eprintln!("{MOCK_HELP}");
+    let operator = mock.clone();
+    // The operator's commands, one per line; the reader ends with standard input.
+    std::thread::spawn(move || {
+        for line in std::io::stdin().lock().lines() {
+            let Ok(line) = line else { break };
+            let mut words = line.split_whitespace();
+            match (words.next(), words.next().and_then(|w| w.parse::<u64>().ok())) {
+                (Some("clear-jam" | "unjam"), _) => operator.clear_jam(),
+                (Some("power-cycle"), ms) => {
+                    operator.power_cycle(Duration::from_millis(ms.unwrap_or(500)))
+                }
+                (None, _) => {}
+                _ => eprintln!("{MOCK_HELP}"),
+            }
+        }
+    });
     runtime.block_on(async {
         let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
             .into_diagnostic()?;
@@ -81,7 +124,11 @@ pub fn run(args: Args) -> miette::Result<()> {
         }
         Ok::<(), miette::Report>(())
     })?;
-    let status = mock.stop();
+    let status = match Arc::try_unwrap(mock) {
+        Ok(m) => m.stop(),
+        // The stdin reader still holds it: read the status; dropping stops the mock.
+        Err(m) => m.status(),
+    };
     eprintln!(
         "mock stopped: {} passes knitted, {} jobs finished, {} frames dropped for bad CRC",
         status.passes.len(),

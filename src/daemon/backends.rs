@@ -26,6 +26,8 @@ pub const MOCK_PORT: &str = "mock";
 /// How long the mock machine may take to bring its carriage across a turn mark before the
 /// session stops (the job becomes interrupted and can be resumed).
 pub const MOCK_CARRIAGE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Boot time of the built-in mock after its DTR reset.
+const MOCK_BOOT: Duration = Duration::from_millis(100);
 
 /// The backends of this build.
 pub fn builtin() -> Backends {
@@ -80,6 +82,7 @@ impl Knitter for BrotherKnitter {
             let mock = if request.machine.port == MOCK_PORT {
                 let config = MockConfig {
                     speed: request.machine.mock_speed,
+                    boot: MOCK_BOOT,
                     ..MockConfig::default()
                 };
                 Some(MockMachine::start(config).map_err(|e| e.to_string())?)
@@ -91,10 +94,13 @@ impl Knitter for BrotherKnitter {
                 None => request.machine.port.clone(),
             };
             let mut timeouts = Timeouts::default();
+            let mut board = request.machine.board();
             if mock.is_some() {
                 // The mock moves its own carriage within milliseconds; a person at a real
                 // machine may take as long as they need.
                 timeouts.carriage = Some(MOCK_CARRIAGE_TIMEOUT);
+                // The built-in mock boots quickly after its DTR reset.
+                board.boot = MOCK_BOOT + Duration::from_millis(50);
             }
             let job = KnitJob {
                 job_id: request.job_id,
@@ -102,6 +108,7 @@ impl Knitter for BrotherKnitter {
                 cursor_path: request.cursor_path,
                 auto_confirm: request.auto_confirm,
                 timeouts,
+                board,
             };
             let outcome = run_job(&port, job, commands, events).await;
             drop(mock);

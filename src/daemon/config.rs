@@ -122,6 +122,29 @@ pub struct MachineConfig {
     /// Carriage speed of the mock machine in needles per second (only for `port = "mock"`).
     #[serde(default = "default_mock_speed")]
     pub mock_speed: f64,
+    /// How the board is reset before each job: `dtr` (pulse DTR, an Arduino Uno resets; the
+    /// default), `power-cycle` (for boards that do not reset on DTR: the operator is asked to
+    /// unplug and replug the board and to confirm), or `none`.
+    #[serde(default)]
+    pub reset: crate::machine::brother::ResetMethod,
+    /// Milliseconds the board needs after a reset before it answers (default 2000).
+    #[serde(default = "default_boot_ms")]
+    pub boot_ms: u64,
+}
+
+fn default_boot_ms() -> u64 {
+    2000
+}
+
+impl MachineConfig {
+    /// The driver's board-reset options for this machine.
+    pub fn board(&self) -> crate::machine::brother::BoardOptions {
+        crate::machine::brother::BoardOptions {
+            reset: self.reset,
+            boot: std::time::Duration::from_millis(self.boot_ms),
+            ..Default::default()
+        }
+    }
 }
 
 fn default_profile() -> String {
@@ -343,6 +366,8 @@ mod tests {
             profile: "kh868".into(),
             port: "/dev/kh868".into(),
             mock_speed: 150.0,
+            reset: Default::default(),
+            boot_ms: 2000,
         });
         assert_eq!(config, expected);
     }

@@ -520,6 +520,8 @@ mod tests {
             profile: "kh868".into(),
             port: "mock".into(),
             mock_speed: 150.0,
+            reset: Default::default(),
+            boot_ms: 2000,
         }];
         let hub = MachineHub::new(
             &machines,

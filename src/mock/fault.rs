@@ -26,9 +26,13 @@ pub enum FaultKind {
     Unplug { ms: u64 },
     /// The carriage stops mid-row and stays stuck until cleared.
     Jam,
-    /// The request reaches the host only after the carriage is back inside the working range
-    /// (the operator did not wait): the row starts with the previous pattern.
-    SlowHost,
+    /// A busy host or USB link: every device frame from this request on is held back `ms`
+    /// and delivered together in a later read, and the operator does not wait for the beep on
+    /// this pass (the carriage enters the needles before the row can arrive).
+    SlowHost { ms: u64 },
+    /// The operator waits at most `ms` for the beep before this line's pass (0: not at all),
+    /// then enters the needles with whatever the board holds.
+    Impatient { ms: u64 },
 }
 
 /// One planned fault.
@@ -60,7 +64,7 @@ impl FaultPlan {
 #[error("bad fault `{spec}`: {reason}")]
 #[diagnostic(help(
     "write kind@line or kind@line:millis; kinds: drop-frame, corrupt-crc, delay-req:MS, \
-     swallow-req, dup-req, out-of-sequence, unplug:MS, jam, slow-host"
+     swallow-req, dup-req, out-of-sequence, unplug:MS, jam, slow-host:MS, impatient:MS"
 ))]
 pub struct FaultParseError {
     pub spec: String,
@@ -100,7 +104,10 @@ impl FromStr for Fault {
                 ms: ms.unwrap_or(500),
             },
             "jam" => FaultKind::Jam,
-            "slow-host" => FaultKind::SlowHost,
+            "impatient" => FaultKind::Impatient { ms: ms.unwrap_or(0) },
+            "slow-host" => FaultKind::SlowHost {
+                ms: ms.unwrap_or(370),
+            },
             _ => return Err(fail("unknown kind")),
         };
         Ok(Fault { kind, line })
@@ -119,7 +126,8 @@ impl fmt::Display for Fault {
             FaultKind::OutOfSequence => write!(f, "out-of-sequence@{line}"),
             FaultKind::Unplug { ms } => write!(f, "unplug@{line}:{ms}"),
             FaultKind::Jam => write!(f, "jam@{line}"),
-            FaultKind::SlowHost => write!(f, "slow-host@{line}"),
+            FaultKind::SlowHost { ms } => write!(f, "slow-host@{line}:{ms}"),
+            FaultKind::Impatient { ms } => write!(f, "impatient@{line}:{ms}"),
         }
     }
 }
@@ -139,7 +147,8 @@ mod tests {
             "out-of-sequence@6",
             "unplug@40:500",
             "jam@12",
-            "slow-host@8",
+            "slow-host@8:370",
+            "impatient@5:100",
         ] {
             let f: Fault = spec.parse().unwrap();
             assert_eq!(f.to_string(), spec);

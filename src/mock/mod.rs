@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 
-pub use device::{DeviceStats, PassRecord};
+pub use device::{DeviceOptions, DeviceStats, PassRecord};
 pub use fault::{Fault, FaultKind, FaultPlan};
 
 use crate::machine::brother::protocol::{
@@ -45,6 +45,18 @@ pub struct MockConfig {
     pub link: Option<PathBuf>,
     /// Write every frame with its timing here (for replay).
     pub transcript: Option<PathBuf>,
+    /// With continuous reporting, a position report every this many encoder steps. 1 is what
+    /// the firmware does; more is a rate option for very fast simulated carriages.
+    pub report_every: u32,
+    /// The board resets when the host pulses DTR (an Arduino Uno does); `false` simulates a
+    /// board that ignores DTR (it needs a power cycle instead).
+    pub dtr_reset: bool,
+    /// Time from a reset or power-up until the firmware answers (an Uno's bootloader waits
+    /// about a second).
+    pub boot: Duration,
+    /// A careful operator waits at every turn for the beep of an accepted line; after this
+    /// long they move on anyway (`None`: they wait as long as it takes).
+    pub patience: Option<Duration>,
 }
 
 impl Default for MockConfig {
@@ -56,6 +68,23 @@ impl Default for MockConfig {
             record: None,
             link: None,
             transcript: None,
+            report_every: 1,
+            dtr_reset: true,
+            boot: Duration::from_millis(1000),
+            patience: None,
+        }
+    }
+}
+
+impl MockConfig {
+    fn device_options(&self) -> DeviceOptions {
+        DeviceOptions {
+            speed: self.speed,
+            report_every: self.report_every.max(1),
+            boot_ns: self.boot.as_nanos() as u64,
+            dtr_reset: self.dtr_reset,
+            patience_ns: self.patience.map(|p| p.as_nanos() as u64),
+            ..DeviceOptions::default()
         }
     }
 }
@@ -96,6 +125,8 @@ pub struct MockStatus {
     pub response_times: Vec<Duration>,
     pub unplugs: u32,
     pub jammed: bool,
+    /// The board is booting (after a reset or power-up) or unpowered.
+    pub booting: bool,
     /// The mock loop has ended (stopped, or an IO error: see `error`).
     pub stopped: bool,
     pub error: Option<String>,
@@ -103,6 +134,7 @@ pub struct MockStatus {
 
 enum Control {
     ClearJam,
+    PowerCycle { off: Duration },
     Stop,
 }
 
@@ -161,6 +193,12 @@ impl MockMachine {
     /// The operator frees a jammed carriage.
     pub fn clear_jam(&self) {
         let _ = self.control.send(Control::ClearJam);
+    }
+
+    /// The operator unplugs the board and plugs it back in after `off` (its pty goes away
+    /// and a new one appears; the board boots afresh).
+    pub fn power_cycle(&self, off: Duration) {
+        let _ = self.control.send(Control::PowerCycle { off });
     }
 
     /// Polls the status until `pred` holds or `timeout` passes; returns whether it held.
@@ -228,6 +266,73 @@ fn open_pty(link: &Option<PathBuf>) -> Result<Pty, MockError> {
 
 /// No host has the slave open: check again after this.
 const HOST_ABSENT_POLL: Duration = Duration::from_millis(5);
+/// How often the mock looks at the host's DTR line (the slave's output speed).
+const DTR_POLL: Duration = Duration::from_millis(2);
+/// Device output the host has not read yet is kept up to this size, then dropped (a host
+/// that holds the port open without reading).
+const MAX_UNREAD: usize = 4 << 20;
+
+/// Device output on its way to the host: held back (slow-host fault), then queued until the
+/// pty takes it.
+struct Outbox {
+    held: Vec<u8>,
+    hold_until: Option<tokio::time::Instant>,
+    queued: Vec<u8>,
+    dropped: u64,
+}
+
+impl Outbox {
+    fn push(&mut self, bytes: &[u8]) {
+        let target = if self.hold_until.is_some() {
+            &mut self.held
+        } else {
+            &mut self.queued
+        };
+        if target.len() + bytes.len() > MAX_UNREAD {
+            self.dropped += bytes.len() as u64;
+            return;
+        }
+        target.extend_from_slice(bytes);
+    }
+
+    fn release_due(&mut self, now: tokio::time::Instant) {
+        if self.hold_until.is_some_and(|t| now >= t) {
+            self.hold_until = None;
+            let held = std::mem::take(&mut self.held);
+            self.push(&held);
+        }
+    }
+
+    fn clear(&mut self) {
+        self.held.clear();
+        self.queued.clear();
+        self.hold_until = None;
+    }
+
+    /// Writes what the pty takes now.
+    fn flush(&mut self, pty: &Pty) {
+        while !self.queued.is_empty() {
+            match pty.try_write(&self.queued) {
+                Ok(0) => return,
+                Ok(n) => {
+                    self.queued.drain(..n);
+                }
+                Err(_) => {
+                    // No host: bytes nobody reads are lost, as on a real serial line.
+                    self.queued.clear();
+                    return;
+                }
+            }
+        }
+    }
+}
+
+async fn sleep_until_opt(t: Option<tokio::time::Instant>) {
+    match t {
+        Some(t) => tokio::time::sleep_until(t).await,
+        None => std::future::pending().await,
+    }
+}
 
 async fn run(
     config: MockConfig,
@@ -256,6 +361,7 @@ async fn run(
         response_times: Vec::new(),
         unplugs: 0,
         jammed: false,
+        booting: false,
         stopped: false,
         error: None,
     }));
@@ -264,10 +370,18 @@ async fn run(
     let t0 = Instant::now();
     let now_ns = || t0.elapsed().as_nanos() as u64;
     let mut transcript = Transcript::new(transcript);
-    let mut device = Device::new(spec, config.speed, &config.faults);
+    let mut device = Device::new(spec, config.device_options(), &config.faults);
     let mut slip = SlipDecoder::new(FIRMWARE_MAX_ENCODED_FRAME);
     let mut requested_at: [Option<Instant>; 256] = [None; 256];
     let mut host_absent_until: Option<tokio::time::Instant> = None;
+    let mut outbox = Outbox {
+        held: Vec::new(),
+        hold_until: None,
+        queued: Vec::new(),
+        dropped: 0,
+    };
+    let mut dtr_was_low = false;
+    let mut next_dtr_poll = tokio::time::Instant::now();
     let mut buf = [0u8; 1024];
     let mut error = None;
 
@@ -276,6 +390,8 @@ async fn run(
             .next_wakeup()
             .map(|ns| tokio::time::Instant::from_std(t0 + Duration::from_nanos(ns)));
         let may_read = host_absent_until.is_none_or(|t| tokio::time::Instant::now() >= t);
+        let dtr_poll = may_read.then_some(next_dtr_poll);
+        let want_write = !outbox.queued.is_empty();
         let mut got = 0;
         tokio::select! {
             r = pty.read(&mut buf), if may_read => match r {
@@ -286,6 +402,7 @@ async fn run(
                     let stale = matches!(&other, Err(e) if e.kind() == std::io::ErrorKind::Other);
                     if !stale {
                         host_absent_until = Some(tokio::time::Instant::now() + HOST_ABSENT_POLL);
+                        outbox.clear();
                     }
                     if let Err(e) = pty.reregister() {
                         lock(&status).error = Some(format!("pty: {e}"));
@@ -293,20 +410,53 @@ async fn run(
                     }
                 }
             },
-            _ = async { match host_absent_until { Some(t) => tokio::time::sleep_until(t).await, None => std::future::pending().await } }, if !may_read => {}
-            _ = async { match wake { Some(t) => tokio::time::sleep_until(t).await, None => std::future::pending().await } } => {}
+            w = pty.writable(), if want_write && may_read => {
+                if w.is_err() {
+                    outbox.queued.clear();
+                }
+            }
+            _ = sleep_until_opt(host_absent_until), if !may_read => {}
+            _ = sleep_until_opt(wake) => {}
+            _ = sleep_until_opt(outbox.hold_until) => {}
+            _ = sleep_until_opt(dtr_poll) => {}
             c = control.recv() => match c {
                 Some(Control::ClearJam) => device.clear_jam(now_ns()),
+                Some(Control::PowerCycle { off }) => {
+                    device.advance(now_ns());
+                    device.power_off(now_ns());
+                    if let Err(e) = replug(&mut pty, &mut device, &config, &status, off, now_ns).await {
+                        lock(&status).error = Some(e.to_string());
+                        break 'main;
+                    }
+                    slip = SlipDecoder::new(FIRMWARE_MAX_ENCODED_FRAME);
+                    requested_at = [None; 256];
+                    host_absent_until = None;
+                    outbox.clear();
+                    dtr_was_low = false;
+                }
                 Some(Control::Stop) | None => break 'main,
             },
         }
         let now = now_ns();
+        if tokio::time::Instant::now() >= next_dtr_poll {
+            next_dtr_poll = tokio::time::Instant::now() + DTR_POLL;
+            let low = pty.dtr_low();
+            if dtr_was_low && !low {
+                // DTR asserted again after a drop: the auto-reset edge.
+                device.advance(now);
+                device.dtr_pulse(now);
+                slip = SlipDecoder::new(FIRMWARE_MAX_ENCODED_FRAME);
+                requested_at = [None; 256];
+                outbox.clear();
+            }
+            dtr_was_low = low;
+        }
         device.advance(now);
         if got > 0 {
             let received_at = Instant::now();
             for payload in slip.push_collect(&buf[..got]) {
                 transcript.push(TranscriptEntry::host(now / 1000, &payload));
-                if payload.first() == Some(&id::CNF_LINE) {
+                if payload.first() == Some(&id::CNF_LINE) && !device.is_booting() {
                     if let Some(at) = payload
                         .get(1)
                         .and_then(|&l| requested_at[l as usize].take())
@@ -317,16 +467,24 @@ async fn run(
                 device.on_payload(now, &payload);
             }
         }
+        let mut unplug_for = None;
+        let mut frames = Vec::new();
         for out in device.take_outputs() {
             match out {
                 Output::Frame(payload) => {
                     transcript.push(TranscriptEntry::device(now / 1000, &payload));
-                    if payload.first() == Some(&id::REQ_LINE) {
+                    if payload.first() == Some(&id::REQ_LINE) && outbox.hold_until.is_none() {
                         if let Some(&line) = payload.get(1) {
                             requested_at[line as usize] = Some(Instant::now());
                         }
                     }
-                    pty.write(&slip::encode(&payload));
+                    slip::encode_into(&payload, &mut frames);
+                }
+                Output::HoldOutput { ms } => {
+                    outbox.push(&frames);
+                    frames.clear();
+                    outbox.hold_until =
+                        Some(tokio::time::Instant::now() + Duration::from_millis(ms));
                 }
                 Output::Pass(p) => {
                     if let Some(w) = record.as_mut() {
@@ -337,33 +495,31 @@ async fn run(
                     }
                     lock(&status).passes.push(p);
                 }
-                Output::Unplug { ms } => {
-                    drop(pty);
-                    if let Some(link) = &config.link {
-                        let _ = std::fs::remove_file(link);
-                    }
-                    lock(&status).unplugs += 1;
-                    tokio::time::sleep(Duration::from_millis(ms)).await;
-                    pty = match open_pty(&config.link) {
-                        Ok(p) => p,
-                        Err(e) => {
-                            lock(&status).error = Some(e.to_string());
-                            break 'main;
-                        }
-                    };
-                    device.power_cycle();
-                    slip = SlipDecoder::new(FIRMWARE_MAX_ENCODED_FRAME);
-                    requested_at = [None; 256];
-                    host_absent_until = None;
-                    lock(&status).pty_path = pty.slave_path.clone();
-                    break;
-                }
+                Output::Unplug { ms } => unplug_for = Some(Duration::from_millis(ms)),
             }
+        }
+        outbox.push(&frames);
+        outbox.release_due(tokio::time::Instant::now());
+        if host_absent_until.is_none() {
+            outbox.flush(&pty);
+        }
+        if let Some(off) = unplug_for {
+            // The board already lost power (the device model said so).
+            if let Err(e) = replug(&mut pty, &mut device, &config, &status, off, now_ns).await {
+                lock(&status).error = Some(e.to_string());
+                break 'main;
+            }
+            slip = SlipDecoder::new(FIRMWARE_MAX_ENCODED_FRAME);
+            requested_at = [None; 256];
+            host_absent_until = None;
+            outbox.clear();
+            dtr_was_low = false;
         }
         let mut s = lock(&status);
         s.state = device.state;
         s.stats = device.stats.clone();
         s.jammed = device.is_jammed();
+        s.booting = device.is_booting();
         if error.is_some() {
             s.error = error.clone();
         }
@@ -372,6 +528,37 @@ async fn run(
         lock(&status).error = Some(format!("transcript: {e}"));
     }
     lock(&status).stopped = true;
+}
+
+/// The board is unpowered and its pty gone for `off`, then it comes back and boots.
+async fn replug(
+    pty: &mut Pty,
+    device: &mut Device,
+    config: &MockConfig,
+    status: &Mutex<MockStatus>,
+    off: Duration,
+    now_ns: impl Fn() -> u64,
+) -> Result<(), MockError> {
+    let fresh = open_pty(&None)?;
+    let old = std::mem::replace(pty, fresh);
+    drop(old);
+    if let Some(link) = &config.link {
+        let _ = std::fs::remove_file(link);
+    }
+    lock(status).unplugs += 1;
+    // The operator may still push the carriage while the power is off; what it knits is
+    // reported by the main loop (only pass records come out of an unpowered board).
+    let end = Instant::now() + off;
+    while Instant::now() < end {
+        tokio::time::sleep(Duration::from_millis(1).min(end - Instant::now())).await;
+        device.advance(now_ns());
+    }
+    if let Some(link) = &config.link {
+        relink(link, &pty.slave_path)?;
+    }
+    device.power_on(now_ns());
+    lock(status).pty_path = pty.slave_path.clone();
+    Ok(())
 }
 
 /// Reads a pass record file written by the mock.
@@ -383,6 +570,8 @@ pub fn read_pass_records(path: &Path) -> std::io::Result<Vec<PassRecord>> {
         direction: String,
         selected: Vec<u16>,
         late: bool,
+        #[serde(default)]
+        interrupted: bool,
     }
     let text = std::fs::read_to_string(path)?;
     text.lines()
@@ -395,6 +584,7 @@ pub fn read_pass_records(path: &Path) -> std::io::Result<Vec<PassRecord>> {
                 direction: r.direction,
                 selected: r.selected,
                 late: r.late,
+                interrupted: r.interrupted,
             })
         })
         .collect()
@@ -420,9 +610,14 @@ mod tests {
         let mut port = tokio_serial::new(path.to_string_lossy(), 115_200)
             .open_native_async()
             .unwrap();
-        let mut frames = HostMessage::Quit.frame();
-        frames.extend(HostMessage::ReqInit { machine: 1 }.frame());
-        AsyncWriteExt::write_all(&mut port, &frames).await.unwrap();
+        // quit, then reqInit once the firmware's loop has applied it (back to back: EF).
+        AsyncWriteExt::write_all(&mut port, &HostMessage::Quit.frame())
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        AsyncWriteExt::write_all(&mut port, &HostMessage::ReqInit { machine: 1 }.frame())
+            .await
+            .unwrap();
         let mut slip = SlipDecoder::new(512);
         let mut got = Vec::new();
         let mut buf = [0u8; 256];

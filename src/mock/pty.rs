@@ -7,7 +7,7 @@ use std::os::fd::OwnedFd;
 use std::path::{Path, PathBuf};
 
 use nix::fcntl::{fcntl, FcntlArg, OFlag};
-use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, SetArg};
+use nix::sys::termios::{cfmakeraw, tcgetattr, tcsetattr, ControlFlags, SetArg};
 use tokio::io::unix::AsyncFd;
 
 use super::MockError;
@@ -81,11 +81,39 @@ impl Pty {
     pub fn write(&self, bytes: &[u8]) {
         let mut rest = bytes;
         while !rest.is_empty() {
-            let Ok(fd) = self.fd() else { return };
-            match nix::unistd::write(fd.get_ref(), rest) {
-                Ok(0) | Err(_) => return,
-                Ok(n) => rest = &rest[n..],
+            match self.try_write(rest) {
+                Ok(n) if n > 0 => rest = &rest[n..],
+                _ => return,
             }
+        }
+    }
+
+    /// Writes what fits without blocking; `Ok(0)` when the buffer towards the host is full.
+    pub fn try_write(&self, bytes: &[u8]) -> io::Result<usize> {
+        let fd = self.fd()?;
+        match nix::unistd::write(fd.get_ref(), bytes) {
+            Ok(n) => Ok(n),
+            Err(nix::errno::Errno::EAGAIN) => Ok(0),
+            Err(e) => Err(io::Error::from(e)),
+        }
+    }
+
+    /// Waits until the host side can take more bytes.
+    pub async fn writable(&self) -> io::Result<()> {
+        let fd = self.fd()?;
+        let mut guard = fd.writable().await?;
+        guard.clear_ready();
+        Ok(())
+    }
+
+    /// Is the host holding DTR low? A host drops DTR the POSIX way, by setting the output
+    /// speed to B0 (a real USB-serial driver then drops the DTR line); the master side of a
+    /// pty sees the slave's settings.
+    pub fn dtr_low(&self) -> bool {
+        let Ok(fd) = self.fd() else { return false };
+        match tcgetattr(fd.get_ref()) {
+            Ok(t) => (t.control_flags & ControlFlags::CBAUD).is_empty(),
+            Err(_) => false,
         }
     }
 }

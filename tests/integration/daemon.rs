@@ -215,6 +215,8 @@ mod inproc {
             profile: "kh868".into(),
             port: "mock".into(),
             mock_speed: 150.0,
+            reset: Default::default(),
+            boot_ms: 2000,
         });
         c
     }

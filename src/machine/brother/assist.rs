@@ -69,7 +69,8 @@ pub async fn run_assist(
                 pass += 1;
                 save(pass, false)?;
             }
-            OperatorCommand::Step => {}
+            // No board, no late passes: the operator knits every pass by hand.
+            OperatorCommand::Step | OperatorCommand::Reknit | OperatorCommand::KeepPass => {}
             OperatorCommand::Pause => {
                 paused = true;
                 emit(KnitEvent::Paused { pass });
@@ -230,6 +231,7 @@ mod tests {
             cursor_path: dir.path().join("cursor.json"),
             auto_confirm: false,
             timeouts: Default::default(),
+            board: Default::default(),
         };
         let (tx, rx) = mpsc::channel(16);
         let (etx, mut erx) = broadcast::channel(64);

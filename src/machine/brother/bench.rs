@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use miette::IntoDiagnostic;
 use tokio::sync::{broadcast, mpsc};
 
+use super::board::BoardOptions;
 use super::session::{run_job, KnitJob, KnitOutcome, Timeouts};
 use crate::machine::stream::NeedleStream;
 use crate::mock::{FaultPlan, MockConfig, MockMachine};
@@ -48,9 +49,9 @@ pub fn run(args: Args) -> miette::Result<()> {
         machine_code: 1,
         speed: args.speed,
         faults: FaultPlan::none(),
-        record: None,
         link: Some(link.clone()),
-        transcript: None,
+        boot: Duration::from_millis(50),
+        ..MockConfig::default()
     })?;
     let job = KnitJob {
         job_id: "bench".into(),
@@ -58,6 +59,10 @@ pub fn run(args: Args) -> miette::Result<()> {
         cursor_path: dir.path().join("cursor.json"),
         auto_confirm: true,
         timeouts: Timeouts::default(),
+        board: BoardOptions {
+            boot: Duration::from_millis(80),
+            ..BoardOptions::default()
+        },
     };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -12,6 +12,13 @@ pub enum DriverError {
     ))]
     Open { port: String, detail: String },
 
+    #[error("cannot pulse DTR on {port} to reset the board: {detail}")]
+    #[diagnostic(help(
+        "set the machine's `reset` to `power-cycle` (the operator is asked to unplug and replug \
+         the board before each job) or `none`"
+    ))]
+    Reset { port: String, detail: String },
+
     #[error("no answer to reqInfo on {port} within {waited_ms} ms")]
     #[diagnostic(help(
         "the device on this port does not speak the AYAB protocol, or its firmware is not \

@@ -1,18 +1,27 @@
-//! The serial link to an AYAB board: open, write framed messages, read and decode device
-//! messages, and notice a disconnect (end of file, a read or write error, or the device path
-//! vanishing) within `check_interval`.
+//! The serial link to an AYAB board: open, pulse DTR to reset the board, write framed
+//! messages, read and decode device messages (also without waiting: [`Link::drain`]), and
+//! notice a disconnect (end of file, a read or write error, or the device path vanishing)
+//! within `check_interval`.
+//!
+//! DTR is dropped the POSIX way, by setting the output speed to B0 (the USB-serial drivers of
+//! Arduino boards — cdc_acm, ftdi_sio, ch341, cp210x — then drop the DTR line, and raise it
+//! again when a speed is set), together with the modem-control ioctl where the port has one.
+//! An Uno's auto-reset circuit resets the board on the edge. A pseudo-terminal has no modem
+//! lines, but its master sees the speed, which is how the mock machine notices the pulse.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use futures::FutureExt;
+use nix::sys::termios::{cfsetispeed, cfsetospeed, tcgetattr, tcsetattr, BaudRate, SetArg};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio_serial::{SerialPort, SerialPortBuilderExt, SerialStream};
 
 use super::error::DriverError;
-use super::message::{DeviceMessage, DropCounts, HostMessage};
-use super::protocol::BAUD_RATE;
-use super::slip::{SlipDecoder, SlipStats};
+use super::message::{crc8, DeviceMessage, DropCounts, HostMessage};
+use super::protocol::{id, BAUD_RATE};
+use super::slip::{self, SlipDecoder, SlipStats};
 
 /// The link is gone; `detail` says how it was noticed.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -24,10 +33,17 @@ pub struct LinkLost {
 pub struct Link {
     port_path: PathBuf,
     port: SerialStream,
+    /// A second descriptor of the same tty for the line settings (termios needs a safe file
+    /// descriptor; the serial stream only lends a raw one). Opened before the serial port
+    /// takes its exclusive lock, closed with the link.
+    control: Option<std::fs::File>,
     slip: SlipDecoder,
     queue: VecDeque<DeviceMessage>,
     drops: DropCounts,
     check_interval: Duration,
+    /// Reused buffers: a line is framed without allocating.
+    payload_buf: Vec<u8>,
+    frame_buf: Vec<u8>,
 }
 
 impl std::fmt::Debug for Link {
@@ -48,6 +64,15 @@ impl Link {
             port: port.to_string(),
             detail,
         };
+        let control = {
+            use std::os::unix::fs::OpenOptionsExt;
+            std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .custom_flags(nix::libc::O_NOCTTY | nix::libc::O_NONBLOCK)
+                .open(port)
+                .ok()
+        };
         let stream = tokio_serial::new(port, BAUD_RATE)
             .data_bits(tokio_serial::DataBits::Eight)
             .parity(tokio_serial::Parity::None)
@@ -61,11 +86,111 @@ impl Link {
         Ok(Link {
             port_path: PathBuf::from(port),
             port: stream,
+            control,
             slip: SlipDecoder::new(HOST_MAX_ENCODED_FRAME),
-            queue: VecDeque::new(),
+            queue: VecDeque::with_capacity(1024),
             drops: DropCounts::default(),
             check_interval,
+            payload_buf: Vec::with_capacity(64),
+            frame_buf: Vec::with_capacity(128),
         })
+    }
+
+    /// Drops DTR for `pulse`, then raises it again: a board with an auto-reset circuit (an
+    /// Arduino Uno) resets. Bytes read before are discarded.
+    pub async fn pulse_dtr(&mut self, pulse: Duration) -> Result<(), DriverError> {
+        let err = |detail: String| DriverError::Reset {
+            port: self.port_path.display().to_string(),
+            detail,
+        };
+        let control = self
+            .control
+            .as_ref()
+            .ok_or_else(|| err("the port's line settings cannot be reached".to_string()))?;
+        let mut t = tcgetattr(control).map_err(|e| err(format!("tcgetattr: {e}")))?;
+        cfsetospeed(&mut t, BaudRate::B0).map_err(|e| err(format!("B0: {e}")))?;
+        cfsetispeed(&mut t, BaudRate::B0).map_err(|e| err(format!("B0: {e}")))?;
+        tcsetattr(control, SetArg::TCSANOW, &t).map_err(|e| err(format!("tcsetattr: {e}")))?;
+        // Ports with modem-control lines also get the explicit ioctl (a pty has none).
+        let _ = self.port.write_data_terminal_ready(false);
+        tokio::time::sleep(pulse).await;
+        self.port
+            .set_baud_rate(BAUD_RATE)
+            .map_err(|e| err(format!("restoring {BAUD_RATE} baud: {e}")))?;
+        let _ = self.port.write_data_terminal_ready(true);
+        self.discard_input();
+        Ok(())
+    }
+
+    /// Forgets every byte and message received so far.
+    pub fn discard_input(&mut self) {
+        let _ = self.port.clear(tokio_serial::ClearBuffer::Input);
+        self.queue.clear();
+        self.slip = SlipDecoder::new(HOST_MAX_ENCODED_FRAME);
+    }
+
+    /// Sends cnfLine without allocating (the hot path); with `then_info`, a reqInfo follows in
+    /// the same write, so the board takes both in one go.
+    pub async fn send_line(
+        &mut self,
+        line: u8,
+        flags: u8,
+        data: &[u8],
+        then_info: bool,
+    ) -> Result<(), LinkLost> {
+        self.payload_buf.clear();
+        self.payload_buf
+            .extend_from_slice(&[id::CNF_LINE, line, 0, flags]);
+        self.payload_buf.extend_from_slice(data);
+        let crc = crc8(&self.payload_buf);
+        self.payload_buf.push(crc);
+        self.frame_buf.clear();
+        slip::encode_into(&self.payload_buf, &mut self.frame_buf);
+        if then_info {
+            slip::encode_into(&[id::REQ_INFO], &mut self.frame_buf);
+        }
+        // The frame buffer is moved out for the write and back after, to keep it.
+        let frame = std::mem::take(&mut self.frame_buf);
+        let r = self.send_raw(&frame).await;
+        self.frame_buf = frame;
+        r
+    }
+
+    /// Reads and decodes whatever is readable now, without waiting; returns how many
+    /// messages are queued.
+    pub fn drain(&mut self) -> Result<usize, LinkLost> {
+        let mut buf = [0u8; 512];
+        loop {
+            match self.port.read(&mut buf).now_or_never() {
+                None => return Ok(self.queue.len()),
+                Some(Ok(0)) => {
+                    return Err(LinkLost {
+                        detail: "the port reached end of file (device unplugged?)".to_string(),
+                    })
+                }
+                Some(Ok(n)) => self.feed(&buf[..n]),
+                Some(Err(e)) => {
+                    return Err(LinkLost {
+                        detail: format!("read failed: {e}"),
+                    })
+                }
+            }
+        }
+    }
+
+    /// Are decoded messages waiting?
+    pub fn has_queued(&self) -> bool {
+        !self.queue.is_empty()
+    }
+
+    /// The next message already decoded, without taking it.
+    pub fn peek(&self) -> Option<&DeviceMessage> {
+        self.queue.front()
+    }
+
+    /// The next message already decoded, if any.
+    pub fn pop(&mut self) -> Option<DeviceMessage> {
+        self.queue.pop_front()
     }
 
     pub async fn send(&mut self, msg: &HostMessage) -> Result<(), LinkLost> {

@@ -1,7 +1,8 @@
 //! Brother single-bed machines over the AYAB API v6 wire protocol (KH868 board, KH-9xx).
 //!
 //! - [`protocol`], [`slip`], [`message`]: the wire format (spec: `firmware-protocols/`).
-//! - [`link`]: the serial port (tokio-serial) with disconnect detection.
+//! - [`link`]: the serial port (tokio-serial) with DTR reset and disconnect detection.
+//! - [`board`]: how the board is reset before a job ([`ResetMethod`]).
 //! - [`session`]: [`run_job`], the course-by-course session with resume and operator controls.
 //! - [`assist`]: [`run_assist`], the same job stepped by hand on a machine without the board.
 //! - [`cursor`]: the durable row cursor.
@@ -9,6 +10,7 @@
 
 pub mod assist;
 pub mod bench;
+pub mod board;
 pub mod cursor;
 pub mod error;
 pub mod lines;
@@ -24,6 +26,7 @@ pub mod stream_file;
 mod vectors;
 
 pub use assist::run_assist;
+pub use board::{BoardOptions, ResetMethod};
 pub use cursor::Cursor;
 pub use error::DriverError;
 pub use session::{run_job, KnitJob, KnitOutcome, Timeouts};

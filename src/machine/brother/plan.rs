@@ -12,6 +12,8 @@ pub struct JobPlan {
     pub passes: Vec<Pass>,
     /// Line bytes of every pass, exactly as sent in cnfLine.
     pub lines: Vec<Vec<u8>>,
+    /// A row with nothing selected (carriage-move passes and the lastLine row).
+    pub blank: Vec<u8>,
     /// reqStart range: the union of every pass's working needles (start < stop).
     pub start_needle: u8,
     pub stop_needle: u8,
@@ -96,6 +98,7 @@ impl JobPlan {
             spec,
             passes: stream.passes.clone(),
             lines,
+            blank: vec![0; spec.line_bytes()],
             start_needle: to_u8(lo),
             stop_needle: to_u8(hi),
             unit_starts,

@@ -1,26 +1,41 @@
-//! The course-by-course knitting session over the serial link: handshake, init, operator
-//! confirmation on resume, carriage wait, reqStart, then serving line requests until the
-//! lastLine row and the reqInfo barrier. Reconnects after a disconnect and asks the operator
-//! before resuming.
+//! The course-by-course knitting session over the serial link: board reset, handshake, init,
+//! operator confirmation on resume, carriage wait, reqStart, then serving line requests until
+//! the lastLine row and the final blank pass. Reconnects after a disconnect and asks the
+//! operator before resuming.
 //!
-//! A pass is *confirmed* when the device requests the next line after it; the first pass not
-//! confirmed is saved (fsync'd) in the cursor file after every confirmation, so a restart
-//! resumes exactly there.
+//! A pass is *confirmed* when the device requests the next line after it and the device's own
+//! report sequence shows its row arrived in time; the first pass not confirmed is saved
+//! (fsync'd) in the cursor file after every confirmation, so a restart resumes exactly there.
+//!
+//! Lateness is judged from the order of the device's own messages, never from when the bytes
+//! happen to be read: every cnfLine is followed by a reqInfo, whose cnfInfo (the *marker*) the
+//! firmware emits right after it has taken the line. A report that shows the carriage inside
+//! the working needles and comes before the marker of the last copy sent was made before the
+//! row reached the board; a second traversal before the next request means the row never got
+//! there. Such a pass is flagged, the cursor stays on it and the operator is asked
+//! ([`Question::LatePass`]). Recovery keeps the plan's pass directions: a pass is only ever
+//! served when the carriage stands on the side it starts from, otherwise an empty
+//! carriage-move row goes first.
 
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Duration;
 
 use tokio::sync::{broadcast, mpsc};
 use tokio::time::Instant;
 
+use super::board::{BoardOptions, ResetMethod};
 use super::cursor::{Cursor, CursorWriter};
 use super::error::DriverError;
 use super::lines::{LineTracker, Request};
 use super::link::{Link, LinkLost};
 use super::message::{DeviceMessage, HostMessage, IndState};
 use super::plan::JobPlan;
-use super::protocol::{err, needle_under_selection, start_flags, API_VERSION, LINE_FLAG_LAST};
-use crate::machine::control::{KnitEvent, LinkState, OperatorCommand};
+use super::protocol::{
+    err, needle_under_selection, start_flags, FirmwareState, API_VERSION, LINE_FLAG_LAST,
+};
+use crate::knitmap::Direction;
+use crate::machine::control::{KnitEvent, LinkState, OperatorCommand, Question};
 use crate::machine::stream::NeedleStream;
 
 /// Every timeout and retry interval of the session. `Default` holds the values for a real
@@ -33,13 +48,20 @@ pub struct Timeouts {
     pub handshake: Duration,
     /// How long to wait for cnfInit.
     pub init: Duration,
+    /// After quit, how long to let the firmware's loop apply it before reqInit (sent back to
+    /// back, reqInit gets `EF`).
+    pub quit_settle: Duration,
     /// Interval between reqStart retries, and how long to wait for cnfStart.
     pub start_retry: Duration,
     pub start: Duration,
     /// How long to wait for the carriage to pass a hall sensor (`None`: as long as it takes).
     pub carriage: Option<Duration>,
-    /// Re-send the current line when no next request came within this time; doubles up to
-    /// `line_resend_max`. Duplicates of an accepted line are ignored by the firmware.
+    /// A freshly reset board asks for line 0 right after cnfStart; without it within this
+    /// long (and with the carriage still), the board is not fresh: the operator is asked for
+    /// a power cycle.
+    pub first_request: Duration,
+    /// Re-send the current line when no next request came within this time and the carriage
+    /// has not entered the needles; doubles up to `line_resend_max`.
     pub line_resend: Duration,
     pub line_resend_max: Duration,
     /// The carriage has not moved and no line was requested for this long while a line is
@@ -48,8 +70,8 @@ pub struct Timeouts {
     /// Interval between attempts to reopen a lost port, and when to give up.
     pub reconnect_interval: Duration,
     pub reconnect_give_up: Duration,
-    /// How long to wait for cnfInfo after the lastLine row.
-    pub barrier: Duration,
+    /// How long to wait for the final blank pass (`None`: as long as it takes).
+    pub final_pass: Option<Duration>,
     /// How often an idle link checks that the device path still exists.
     pub link_check: Duration,
     /// Consecutive out-of-sequence line requests tolerated before the job stops.
@@ -62,15 +84,17 @@ impl Default for Timeouts {
             handshake_retry: Duration::from_millis(100),
             handshake: Duration::from_secs(5),
             init: Duration::from_secs(5),
+            quit_settle: Duration::from_millis(50),
             start_retry: Duration::from_millis(500),
             start: Duration::from_secs(5),
             carriage: None,
+            first_request: Duration::from_secs(3),
             line_resend: Duration::from_millis(250),
             line_resend_max: Duration::from_secs(2),
             stall: Duration::from_secs(600),
             reconnect_interval: Duration::from_secs(1),
             reconnect_give_up: Duration::from_secs(120),
-            barrier: Duration::from_secs(2),
+            final_pass: None,
             link_check: Duration::from_millis(250),
             max_out_of_sequence: 8,
         }
@@ -84,15 +108,18 @@ pub struct KnitJob {
     pub stream: NeedleStream,
     /// Where the durable row cursor lives (created on the first confirmed pass).
     pub cursor_path: PathBuf,
-    /// Answer every confirmation with yes (`--yes`, automation, tests).
+    /// Answer every question with the safe default (resume yes, late pass: re-knit, power
+    /// cycle: go on) — `--yes`, automation, tests.
     pub auto_confirm: bool,
     pub timeouts: Timeouts,
+    /// How the board is reset before the job.
+    pub board: BoardOptions,
 }
 
 /// How a job that ran ended.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum KnitOutcome {
-    /// Every pass was knitted, the lastLine row sent and the barrier passed.
+    /// Every pass was knitted, the lastLine row taken and the final blank pass made.
     Finished,
     /// The operator cancelled; `pass` is where the cursor stands.
     Cancelled { pass: u32 },
@@ -104,6 +131,9 @@ pub enum KnitOutcome {
 /// Why the session left its current phase.
 pub(crate) enum Stop {
     Lost(LinkLost),
+    /// The board has to be reset by hand (`text` says why); connect again once the operator
+    /// says it was.
+    PowerCycle(String),
     Outcome(KnitOutcome),
     Fatal(DriverError),
 }
@@ -124,15 +154,58 @@ enum Input {
     Timeout,
 }
 
-/// The line that is out on the machine.
+/// What a line on the machine carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Row {
+    Pass(u32),
+    /// Nothing selected: the operator moves the carriage to the other side without knitting.
+    Move,
+    /// The blank lastLine row.
+    Last,
+}
+
+/// The carriage's passes through the working needles, from the device's reports.
+#[derive(Debug, Clone, Copy, Default)]
+struct Track {
+    inside: bool,
+    entries: u32,
+    exits: u32,
+    /// It entered the needles before the row was on the board (no copy sent yet, or the
+    /// marker of the last copy not yet reported).
+    entered_early: bool,
+    /// The last report showed it leaving the needles (a request must follow at once).
+    exit_unanswered: bool,
+}
+
+/// The line out on the machine.
 #[derive(Debug, Clone, Copy)]
-struct Serving {
+struct LineOut {
     abs: u64,
+    row: Row,
+    copies: u32,
+    /// Markers of this line's copies not yet reported.
+    markers: u32,
+    track: Track,
+    /// The track as it was when the carriage first left the needles on this line.
+    first_exit: Option<Track>,
+    /// A probe was sent: the carriage left the needles without a request following.
+    probed: bool,
+}
+
+/// A late pass waiting for the operator's answer.
+#[derive(Debug, Clone, Copy)]
+struct Late {
     pass: u32,
-    /// The carriage started it before its line arrived: it must be ripped back and re-knitted.
-    late: bool,
-    /// Direction the carriage was first seen inside the working range on this line.
-    inside_dir: Option<u8>,
+    traversals: u32,
+    /// The row was the host's (it may be kept); `false` when the carriage ran before any row.
+    ours: bool,
+}
+
+/// Which side of the working needles the carriage stands on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Left,
+    Right,
 }
 
 /// Knits `job` on the AYAB device at `port`.
@@ -153,17 +226,44 @@ pub async fn run_job(
         job_id: job.job_id,
         auto_confirm: job.auto_confirm,
         t: job.timeouts,
+        board: job.board,
         commands,
         commands_open: true,
         events,
         next: resume,
-        serving: None,
+        line: None,
+        pre: Track::default(),
+        pending: None,
+        late: None,
+        markers: VecDeque::with_capacity(16),
+        side: None,
         paused: false,
         carriage_seen: false,
+        final_wait: false,
+        cancel_requested: false,
+        last_motion: Instant::now(),
+        last_report: None,
     };
     let mut needs_confirm = resume > 0;
     let mut connected_before = false;
+    let mut power_cycle = (s.board.reset == ResetMethod::PowerCycle).then(|| {
+        "the board is reset by hand before the job: switch it off and on (unplug and replug \
+         its USB cable), then confirm"
+            .to_string()
+    });
     loop {
+        if let Some(text) = power_cycle.take() {
+            match s.ask_power_cycle(text).await {
+                Ok(()) => {}
+                Err(Stop::Outcome(outcome)) => {
+                    s.cursor.flush().await?;
+                    return Ok(outcome);
+                }
+                Err(Stop::Fatal(e)) => return Err(e),
+                Err(_) => {}
+            }
+            connected_before = true;
+        }
         let result = match s.connect(connected_before).await {
             Ok(mut link) => {
                 connected_before = true;
@@ -190,8 +290,13 @@ pub async fn run_job(
                 });
                 return Err(e);
             }
+            Err(Stop::PowerCycle(text)) => {
+                s.lose_line();
+                power_cycle = Some(text);
+                needs_confirm = s.resume_point() > 0;
+            }
             Err(Stop::Lost(lost)) => {
-                s.lose_serving();
+                s.lose_line();
                 s.link_state(
                     LinkState::Disconnected,
                     format!(
@@ -238,15 +343,31 @@ pub(crate) struct Session {
     job_id: String,
     auto_confirm: bool,
     t: Timeouts,
+    board: BoardOptions,
     commands: mpsc::Receiver<OperatorCommand>,
     commands_open: bool,
     events: broadcast::Sender<KnitEvent>,
-    /// The pass served on the next new line request.
+    /// The pass served on the next line.
     next: u32,
-    serving: Option<Serving>,
+    line: Option<LineOut>,
+    /// The carriage's traversals before the first line request.
+    pre: Track,
+    /// A line request not answered yet (paused, or a question open).
+    pending: Option<u64>,
+    late: Option<Late>,
+    /// Lines whose marker (cnfInfo answer to the reqInfo after a copy) has not come back
+    /// yet, oldest first.
+    markers: VecDeque<u64>,
+    side: Option<Side>,
     paused: bool,
-    /// An indState with err 0 was seen since the last reqInit.
+    /// The ready report (err 0 in init) came after the last cnfInit.
     carriage_seen: bool,
+    /// The lastLine row is out: waiting for the final blank pass.
+    final_wait: bool,
+    /// A cancel came while reqInit was out.
+    cancel_requested: bool,
+    last_motion: Instant,
+    last_report: Option<(u8, u8)>,
 }
 
 impl Session {
@@ -262,17 +383,27 @@ impl Session {
 
     /// The first pass not confirmed knitted.
     fn resume_point(&self) -> u32 {
-        match self.serving {
-            Some(s) => s.pass,
-            None => self.next,
+        match self.line {
+            Some(LineOut {
+                row: Row::Pass(p), ..
+            }) => p,
+            _ => self.next,
         }
     }
 
     /// After a disconnect the line out is not confirmed: knit it again.
-    fn lose_serving(&mut self) {
-        if let Some(s) = self.serving.take() {
-            self.next = s.pass;
+    fn lose_line(&mut self) {
+        if let Some(LineOut {
+            row: Row::Pass(p), ..
+        }) = self.line.take()
+        {
+            self.next = p;
         }
+        self.line = None;
+        self.pending = None;
+        self.late = None;
+        self.final_wait = false;
+        self.markers.clear();
     }
 
     fn describe(&self, pass: u32) -> String {
@@ -302,7 +433,11 @@ impl Session {
         self.cursor.flush().await.map_err(Stop::Fatal)
     }
 
+    /// The next input: a message already decoded, else whatever comes first.
     async fn next_input(&mut self, link: &mut Link, deadline: Option<Instant>) -> Step<Input> {
+        if let Some(msg) = link.pop() {
+            return Ok(Input::Device(msg));
+        }
         let sleep = async {
             match deadline {
                 Some(d) => tokio::time::sleep_until(d).await,
@@ -326,19 +461,61 @@ impl Session {
     }
 
     /// Waits for a command only (no link), until `deadline`.
-    async fn next_command(&mut self, deadline: Instant) -> Option<OperatorCommand> {
-        if !self.commands_open {
-            tokio::time::sleep_until(deadline).await;
-            return None;
-        }
-        match tokio::time::timeout_at(deadline, self.commands.recv()).await {
-            Ok(Some(cmd)) => Some(cmd),
-            Ok(None) => {
-                self.commands_open = false;
-                tokio::time::sleep_until(deadline).await;
-                None
+    async fn next_command(&mut self, deadline: Option<Instant>) -> Option<OperatorCommand> {
+        let wait = async {
+            match deadline {
+                Some(d) => tokio::time::sleep_until(d).await,
+                None => std::future::pending().await,
             }
-            Err(_) => None,
+        };
+        tokio::pin!(wait);
+        if self.commands_open {
+            tokio::select! {
+                cmd = self.commands.recv() => match cmd {
+                    Some(cmd) => return Some(cmd),
+                    None => self.commands_open = false,
+                },
+                _ = &mut wait => return None,
+            }
+        }
+        // Nobody can answer: wait out the deadline, never for ever.
+        if deadline.is_some() {
+            wait.await;
+        }
+        None
+    }
+
+    fn question(&self, question: Question, pass: u32, traversals: u32, text: String) {
+        self.emit(KnitEvent::Question {
+            question,
+            pass,
+            course: self.plan.course_of(pass),
+            traversals,
+            text: text.clone(),
+        });
+        self.link_state(LinkState::WaitingForOperator, text);
+    }
+
+    /// Asks for a power cycle and waits for the operator's `step` (`--yes`: goes on at once,
+    /// the reconnect loop waits for the port).
+    async fn ask_power_cycle(&mut self, text: String) -> Step<()> {
+        let pass = self.resume_point();
+        self.question(Question::PowerCycle, pass, 0, text);
+        if self.auto_confirm {
+            return Ok(());
+        }
+        loop {
+            match self.next_command(None).await {
+                Some(OperatorCommand::Step | OperatorCommand::ConfirmResume) => return Ok(()),
+                Some(OperatorCommand::Cancel) => {
+                    let pass = self.resume_point();
+                    self.save_cursor_now(false).await?;
+                    self.emit(KnitEvent::Cancelled { pass });
+                    return Err(Stop::Outcome(KnitOutcome::Cancelled { pass }));
+                }
+                Some(cmd) => self.offline_command(cmd).await?,
+                None => return Ok(()),
+            }
         }
     }
 
@@ -377,7 +554,7 @@ impl Session {
                 }
             }
             let wake = Instant::now() + self.t.reconnect_interval.min(give_up);
-            while let Some(cmd) = self.next_command(wake).await {
+            while let Some(cmd) = self.next_command(Some(wake)).await {
                 if cmd == OperatorCommand::Cancel {
                     let pass = self.resume_point();
                     self.emit(KnitEvent::Cancelled { pass });
@@ -408,18 +585,24 @@ impl Session {
             OperatorCommand::Back { .. } | OperatorCommand::Jump { .. } => {
                 self.navigate(&cmd).await?;
             }
-            OperatorCommand::Step | OperatorCommand::ConfirmResume | OperatorCommand::Cancel => {}
+            OperatorCommand::Step
+            | OperatorCommand::ConfirmResume
+            | OperatorCommand::Reknit
+            | OperatorCommand::KeepPass
+            | OperatorCommand::Cancel => {}
         }
         Ok(())
     }
 
     /// Back N courses / jump to a course. A line already out is knitted anyway (the firmware
     /// has it), so N counts back from the pass after it; the target is served on the next
-    /// line request.
+    /// line request (after a carriage-move pass when the carriage is on the wrong side).
     async fn navigate(&mut self, cmd: &OperatorCommand) -> Step<()> {
-        let from = match self.serving {
-            Some(s) => s.pass + 1,
-            None => self.next,
+        let from = match self.line {
+            Some(LineOut {
+                row: Row::Pass(p), ..
+            }) => p + 1,
+            _ => self.next,
         };
         let target = match *cmd {
             OperatorCommand::Back { courses } => self.plan.back_from(from, courses),
@@ -436,6 +619,7 @@ impl Session {
             _ => return Ok(()),
         };
         self.next = target;
+        self.late = None;
         self.save_cursor_now(false).await?;
         self.link_state(
             self.current_state(),
@@ -458,6 +642,10 @@ impl Session {
 
     async fn run_on_link(&mut self, link: &mut Link, needs_confirm: bool) -> Step<KnitOutcome> {
         self.carriage_seen = false;
+        self.side = None;
+        self.pre = Track::default();
+        self.markers.clear();
+        self.reset_board(link).await?;
         self.handshake(link).await?;
         self.init(link).await?;
         if needs_confirm {
@@ -466,6 +654,32 @@ impl Session {
         self.wait_for_carriage(link).await?;
         self.start(link).await?;
         self.knit(link).await
+    }
+
+    /// Pulses DTR and waits for the boot, so the job starts on a fresh board.
+    async fn reset_board(&mut self, link: &mut Link) -> Step<()> {
+        if self.board.reset != ResetMethod::Dtr {
+            return Ok(());
+        }
+        self.link_state(
+            LinkState::Connecting,
+            format!(
+                "resetting the board (DTR pulse), then {} ms for it to boot",
+                self.board.boot.as_millis()
+            ),
+        );
+        if let Err(e) = link.pulse_dtr(self.board.dtr_pulse).await {
+            // A port that went away under us (a replug): open it again.
+            return Err(Stop::Lost(LinkLost {
+                detail: e.to_string(),
+            }));
+        }
+        let boot_end = Instant::now() + self.board.boot;
+        while let Some(cmd) = self.next_command(Some(boot_end)).await {
+            self.command_before_knitting(link, cmd).await?;
+        }
+        link.discard_input();
+        Ok(())
     }
 
     async fn handshake(&mut self, link: &mut Link) -> Step<()> {
@@ -515,12 +729,21 @@ impl Session {
         self.offline_command(cmd).await
     }
 
-    /// quit (back to wait-for-machine from any state) then reqInit until cnfInit.
-    async fn init(&mut self, link: &mut Link) -> Step<()> {
+    /// reqInit until cnfInit ok: `EF` means the board is not in wait-for-machine yet (quit is
+    /// applied only after the firmware's current loop), so quit, let it settle, and retry.
+    async fn request_init(&mut self, link: &mut Link, within: Duration) -> Step<Option<u8>> {
         let machine = self.plan.spec.code;
         let started = Instant::now();
         loop {
             link.send(&HostMessage::Quit).await.map_err(Stop::Lost)?;
+            let settle = Instant::now() + self.t.quit_settle;
+            while Instant::now() < settle {
+                match self.next_input(link, Some(settle)).await? {
+                    Input::Command(cmd) => self.command_during_init(cmd).await?,
+                    Input::Timeout => break,
+                    _ => {}
+                }
+            }
             link.send(&HostMessage::ReqInit { machine })
                 .await
                 .map_err(Stop::Lost)?;
@@ -528,34 +751,67 @@ impl Session {
             loop {
                 match self.next_input(link, Some(retry)).await? {
                     Input::Device(DeviceMessage::CnfInit { err: err::OK }) => {
-                        self.link_state(
-                            LinkState::WaitingForCarriage,
-                            "machine initialised: move the carriage across a turn mark (hall \
-                             sensor)"
-                                .to_string(),
-                        );
-                        return Ok(());
+                        // Only reports from now on say where the carriage is.
+                        self.carriage_seen = false;
+                        return Ok(Some(err::OK));
                     }
-                    // Not in wait-for-machine yet: the next round sends quit again.
                     Input::Device(DeviceMessage::CnfInit {
                         err: err::WRONG_MACHINE_STATE,
-                    }) => break,
-                    Input::Device(DeviceMessage::CnfInit { err }) => {
-                        return Err(Stop::Fatal(DriverError::InitRefused { machine, err }));
+                    }) => {
+                        tracing::debug!("cnfInit EF: the board has not left its state yet");
+                        break;
                     }
-                    Input::Device(DeviceMessage::IndState(s)) if s.err == err::OK => {
-                        self.carriage_seen = true;
-                    }
-                    Input::Command(cmd) => self.command_before_knitting(link, cmd).await?,
+                    Input::Device(DeviceMessage::CnfInit { err }) => return Ok(Some(err)),
+                    Input::Command(cmd) => self.command_during_init(cmd).await?,
                     Input::Timeout => break,
                     Input::Device(_) | Input::Nothing => {}
                 }
             }
-            if started.elapsed() >= self.t.init {
-                return Err(Stop::Fatal(DriverError::InitTimeout {
-                    waited_ms: started.elapsed().as_millis() as u64,
-                }));
+            if started.elapsed() >= within {
+                return Ok(None);
             }
+        }
+    }
+
+    /// A command while reqInit is out: a cancel waits until the init is answered.
+    async fn command_during_init(&mut self, cmd: OperatorCommand) -> Step<()> {
+        if cmd == OperatorCommand::Cancel {
+            self.cancel_requested = true;
+            return Ok(());
+        }
+        self.offline_command(cmd).await
+    }
+
+    async fn init(&mut self, link: &mut Link) -> Step<()> {
+        let machine = self.plan.spec.code;
+        let started = Instant::now();
+        let answer = self.request_init(link, self.t.init).await?;
+        if std::mem::take(&mut self.cancel_requested) {
+            return Err(self.cancel(link).await);
+        }
+        match answer {
+            Some(err::OK) => {
+                self.link_state(
+                    LinkState::WaitingForCarriage,
+                    "machine initialised: move the carriage across a turn mark (hall sensor)"
+                        .to_string(),
+                );
+                Ok(())
+            }
+            Some(err) => Err(Stop::Fatal(DriverError::InitRefused { machine, err })),
+            None => Err(Stop::Fatal(DriverError::InitTimeout {
+                waited_ms: started.elapsed().as_millis() as u64,
+            })),
+        }
+    }
+
+    /// A report that the board is ready: err 0 while in init or ready, after our cnfInit.
+    fn on_ready_report(&mut self, s: &IndState) {
+        let init_or_ready = s.fsm_state == FirmwareState::Init as u8
+            || s.fsm_state == FirmwareState::Ready as u8;
+        if s.err == err::OK && init_or_ready {
+            self.carriage_seen = true;
+            self.update_side(s);
         }
     }
 
@@ -589,9 +845,7 @@ impl Session {
                         break; // ask again for the new place
                     }
                     Input::Command(cmd) => self.command_before_knitting(link, cmd).await?,
-                    Input::Device(DeviceMessage::IndState(s)) if s.err == err::OK => {
-                        self.carriage_seen = true;
-                    }
+                    Input::Device(DeviceMessage::IndState(s)) => self.on_ready_report(&s),
                     _ => {}
                 }
             }
@@ -602,9 +856,7 @@ impl Session {
         let deadline = self.t.carriage.map(|d| Instant::now() + d);
         while !self.carriage_seen {
             match self.next_input(link, deadline).await? {
-                Input::Device(DeviceMessage::IndState(s)) if s.err == err::OK => {
-                    self.carriage_seen = true;
-                }
+                Input::Device(DeviceMessage::IndState(s)) => self.on_ready_report(&s),
                 Input::Command(cmd) => self.command_before_knitting(link, cmd).await?,
                 Input::Timeout => {
                     let pass = self.resume_point();
@@ -640,9 +892,14 @@ impl Session {
                         );
                         return Ok(());
                     }
+                    // Not ready yet (the state change is applied after the firmware's loop).
+                    Input::Device(DeviceMessage::CnfStart {
+                        err: err::WRONG_MACHINE_STATE,
+                    }) => break,
                     Input::Device(DeviceMessage::CnfStart { err }) => {
                         return Err(Stop::Fatal(DriverError::StartRefused { start, stop, err }));
                     }
+                    Input::Device(DeviceMessage::IndState(s)) => self.update_side(&s),
                     Input::Command(cmd) => self.command_before_knitting(link, cmd).await?,
                     Input::Timeout => break,
                     _ => {}
@@ -656,26 +913,22 @@ impl Session {
         }
     }
 
-    /// Cancel: quit (the machine stops selecting) then reInit so it is ready for a new job.
+    /// Cancel: quit (the machine stops selecting), then reqInit until it is accepted so the
+    /// board is left initialised.
     async fn cancel(&mut self, link: &mut Link) -> Stop {
         let pass = self.resume_point();
-        let _ = link.send(&HostMessage::Quit).await;
-        let machine = self.plan.spec.code;
-        let deadline = Instant::now() + self.t.init.min(Duration::from_secs(2));
-        'init: while Instant::now() < deadline {
-            if link.send(&HostMessage::ReqInit { machine }).await.is_err() {
-                break;
-            }
-            let retry = Instant::now() + self.t.handshake_retry;
-            loop {
-                match tokio::time::timeout_at(retry, link.recv()).await {
-                    Ok(Ok(DeviceMessage::CnfInit { .. })) => break 'init,
-                    Ok(Ok(_)) => {}
-                    Ok(Err(_)) => break 'init,
-                    Err(_) => break,
-                }
-            }
+        let within = self.t.init.min(Duration::from_secs(2));
+        // Commands during the cancel are not acted on.
+        let commands_open = std::mem::replace(&mut self.commands_open, false);
+        let init = self.request_init(link, within).await;
+        self.commands_open = commands_open;
+        match init {
+            Ok(Some(err::OK)) => {}
+            Ok(Some(e)) => tracing::warn!(err = e, "reqInit after cancel refused"),
+            Ok(None) => tracing::warn!("no cnfInit ok after cancel: the board is left as is"),
+            Err(_) => tracing::warn!("link lost while cancelling"),
         }
+        self.lose_line();
         if let Err(Stop::Fatal(e)) = self.save_cursor_now(false).await {
             tracing::warn!(error = %e, "cursor not saved on cancel");
         }
@@ -690,7 +943,7 @@ impl Session {
     /// Stops safely: the machine stops selecting, the cursor keeps the place.
     async fn stop_safely(&mut self, link: &mut Link, reason: String) -> Stop {
         let _ = link.send(&HostMessage::Quit).await;
-        self.lose_serving();
+        self.lose_line();
         if let Err(Stop::Fatal(e)) = self.save_cursor_now(false).await {
             return Stop::Fatal(e);
         }
@@ -702,176 +955,401 @@ impl Session {
         Stop::Outcome(KnitOutcome::Stopped { pass, reason })
     }
 
-    fn line_message(&self, abs: u64, pass: u32) -> HostMessage {
-        HostMessage::CnfLine {
-            line: abs as u8,
-            color: 0,
-            flags: 0,
-            data: self.plan.lines[pass as usize].clone(),
-        }
-    }
-
-    /// Is the carriage inside the working range, and in which direction?
-    fn inside_range(&self, s: &IndState) -> Option<u8> {
-        let needle = needle_under_selection(s.position, s.direction, s.carriage)?;
-        let inside = needle >= i32::from(self.plan.start_needle)
-            && needle <= i32::from(self.plan.stop_needle);
-        inside.then_some(s.direction)
-    }
-
-    /// Serves line `abs`: the next pass, or the lastLine row and the end of the job.
-    /// Serves line `abs`: the next pass, or the lastLine row and the end of the job.
-    async fn serve(&mut self, link: &mut Link, abs: u64, late: bool) -> Step<Option<KnitOutcome>> {
-        if self.next >= self.plan.len() {
-            return self.finish(link, abs, None).await.map(Some);
-        }
-        let pass = self.next;
-        self.next += 1;
-        let msg = self.line_message(abs, pass);
-        link.send(&msg).await.map_err(Stop::Lost)?;
-        self.serving = Some(Serving {
-            abs,
-            pass,
-            late,
-            inside_dir: None,
-        });
-        Ok(None)
-    }
-
-    /// The blank lastLine row, then the reqInfo barrier so the final frame is not lost on close.
-    /// `confirmed` is the last real pass when this very request confirmed it.
-    async fn finish(
-        &mut self,
-        link: &mut Link,
-        abs: u64,
-        confirmed: Option<u32>,
-    ) -> Step<KnitOutcome> {
-        let last = HostMessage::CnfLine {
-            line: abs as u8,
-            color: 0,
-            flags: LINE_FLAG_LAST,
-            data: vec![0; self.plan.spec.line_bytes()],
-        };
-        // Sent twice: a duplicate of an accepted line is ignored, a lost one is covered.
-        link.send(&last).await.map_err(Stop::Lost)?;
-        link.send(&last).await.map_err(Stop::Lost)?;
-        self.serving = None;
-        self.next = self.plan.len();
-        self.save_cursor_now(true).await?;
-        if let Some(pass) = confirmed {
-            self.emit(KnitEvent::PassDone {
-                pass,
-                course: self.plan.course_of(pass),
-            });
-        }
-        let deadline = Instant::now() + self.t.barrier;
-        let mut barrier_passed = false;
-        'barrier: while Instant::now() < deadline {
-            link.send(&HostMessage::ReqInfo).await.map_err(Stop::Lost)?;
-            let retry = (Instant::now() + self.t.handshake_retry).min(deadline);
-            loop {
-                match tokio::time::timeout_at(retry, link.recv()).await {
-                    Ok(Ok(DeviceMessage::CnfInfo { .. })) => {
-                        barrier_passed = true;
-                        break 'barrier;
-                    }
-                    Ok(Ok(_)) => {}
-                    Ok(Err(lost)) => {
-                        tracing::warn!(detail = %lost.detail, "link lost at the end-of-job barrier");
-                        break 'barrier;
-                    }
-                    Err(_) => break,
-                }
+    /// Which side of the working needles the carriage is on, from a report.
+    fn update_side(&mut self, s: &IndState) {
+        if let Some(needle) = needle_under_selection(s.position, s.direction, s.carriage) {
+            if needle < i32::from(self.plan.start_needle) {
+                self.side = Some(Side::Left);
+            } else if needle > i32::from(self.plan.stop_needle) {
+                self.side = Some(Side::Right);
             }
         }
-        if !barrier_passed {
-            tracing::warn!(
-                "no cnfInfo after lastLine: the final row may not have reached the machine"
+    }
+
+    /// The direction of the carriage's next traversal, if known.
+    fn next_traversal(&self) -> Option<Direction> {
+        match self.side? {
+            Side::Left => Some(Direction::Right),
+            Side::Right => Some(Direction::Left),
+        }
+    }
+
+    /// Sends one copy of the line out, then the reqInfo whose cnfInfo marks it in the
+    /// device's output.
+    async fn send_copy(&mut self, link: &mut Link) -> Step<()> {
+        let Some(l) = self.line.as_mut() else {
+            return Ok(());
+        };
+        let (abs, row) = (l.abs, l.row);
+        l.copies += 1;
+        l.markers += 1;
+        let line = abs as u8;
+        // The marker goes in the same write: the board takes the row and answers the reqInfo
+        // in one go, before the carriage can move on.
+        let (flags, data) = match row {
+            Row::Pass(p) => (0, &self.plan.lines[p as usize]),
+            Row::Move => (0, &self.plan.blank),
+            Row::Last => (LINE_FLAG_LAST, &self.plan.blank),
+        };
+        link.send_line(line, flags, data, true)
+            .await
+            .map_err(Stop::Lost)?;
+        self.markers.push_back(abs);
+        Ok(())
+    }
+
+    /// Answers line `abs`: the next pass if the carriage is on its side, else a carriage-move
+    /// row; the lastLine row after the last pass.
+    async fn serve(&mut self, link: &mut Link, abs: u64) -> Step<()> {
+        let row = if self.next >= self.plan.len() {
+            Row::Last
+        } else {
+            let wanted = self.plan.passes[self.next as usize].direction;
+            match self.next_traversal() {
+                Some(d) if d != wanted => Row::Move,
+                _ => Row::Pass(self.next),
+            }
+        };
+        match row {
+            Row::Pass(p) => self.next = p + 1,
+            Row::Move => {
+                let to = if self.side == Some(Side::Left) {
+                    "right"
+                } else {
+                    "left"
+                };
+                self.link_state(
+                    LinkState::Knitting,
+                    format!(
+                        "{} starts from the other side: move the carriage to the {to} without \
+                         knitting (slip/part setting, or the yarn out of the feeder); nothing \
+                         is selected on this pass",
+                        self.describe(self.next)
+                    ),
+                );
+            }
+            Row::Last => {
+                self.final_wait = true;
+            }
+        }
+        let track = std::mem::take(&mut self.pre);
+        self.line = Some(LineOut {
+            abs,
+            row,
+            copies: 0,
+            markers: 0,
+            track: Track {
+                // Carried over: traversals that began before this line was even requested.
+                exit_unanswered: false,
+                ..track
+            },
+            first_exit: None,
+            probed: false,
+        });
+        self.send_copy(link).await?;
+        if row == Row::Last {
+            self.save_cursor_now(true).await?;
+            let pass = self.plan.len();
+            self.question(
+                Question::FinalPass,
+                pass,
+                0,
+                format!(
+                    "all {} passes are knitted: move the carriage across once more without \
+                     knitting (slip/part setting, or the yarn out) so the board ends the job",
+                    self.plan.len()
+                ),
             );
         }
+        Ok(())
+    }
+
+    /// Asks the board which line it waits for without giving it a row: a cnfLine with a
+    /// number it cannot want (and nothing selected) makes the firmware repeat its request —
+    /// the line out if it was not taken, the next one if its request got lost. The blank data
+    /// it copies into its buffer only blanks a pass that is already spoiled.
+    async fn send_probe(&mut self, link: &mut Link) -> Step<()> {
+        let Some(l) = self.line.as_mut() else {
+            return Ok(());
+        };
+        l.probed = true;
+        let number = (l.abs as u8).wrapping_add(128);
+        link.send_line(number, 0, &self.plan.blank, false)
+            .await
+            .map_err(Stop::Lost)
+    }
+
+    /// A new line request: judge the line it completes, then answer it (or hold it).
+    async fn on_new_request(&mut self, link: &mut Link, abs: u64) -> Step<()> {
+        let completed = self.line.take();
+        let mut track = completed.map_or(self.pre, |l| l.track);
+        self.pre = Track::default();
+        if let Some(first) = completed.and_then(|l| l.first_exit.filter(|_| l.probed)) {
+            // The request for this line got lost and came back on our probe: the
+            // traversals after the first exit belong to the new line, made before its row.
+            if track.entries > first.entries || track.inside {
+                self.pre = Track {
+                    inside: track.inside,
+                    entries: track.entries - first.entries,
+                    exits: track.exits - first.exits,
+                    entered_early: true,
+                    exit_unanswered: false,
+                };
+            }
+            track = first;
+        }
+        let late_traversals = |t: &Track| {
+            (t.entered_early || t.entries >= 2 || t.exits >= 2).then_some(t.exits.max(1))
+        };
+        match completed.map(|l| l.row) {
+            Some(Row::Pass(p)) => match late_traversals(&track) {
+                None => self.confirm(p)?,
+                Some(traversals) => self.flag_late(Late {
+                    pass: p,
+                    traversals,
+                    ours: true,
+                }),
+            },
+            Some(Row::Move) | Some(Row::Last) => {}
+            None if track.entries > 0 => match self.late.as_mut() {
+                // A line held as not taken was taken after all (a copy still on its way):
+                // the carriage made more passes for the pass already asked about.
+                Some(late) => {
+                    late.traversals += track.exits.max(1);
+                    let late = *late;
+                    self.late = None;
+                    self.flag_late(late);
+                }
+                // The carriage ran before the first request: those rows were not ours.
+                None => self.flag_late(Late {
+                    pass: self.next,
+                    traversals: track.exits.max(1),
+                    ours: false,
+                }),
+            },
+            None => {}
+        }
+        if let Some(p) = self.pending.replace(abs) {
+            tracing::warn!(held = p, now = abs, "a held line was taken by the machine");
+        }
+        self.save_cursor(false)?;
+        self.serve_pending(link).await
+    }
+
+    /// Serves the held request unless paused or a question is open.
+    async fn serve_pending(&mut self, link: &mut Link) -> Step<()> {
+        if self.paused || self.late.is_some() {
+            return Ok(());
+        }
+        if let Some(abs) = self.pending.take() {
+            self.serve(link, abs).await?;
+        }
+        Ok(())
+    }
+
+    fn confirm(&mut self, pass: u32) -> Step<()> {
+        self.save_cursor(false)?;
+        self.emit(KnitEvent::PassDone {
+            pass,
+            course: self.plan.course_of(pass),
+        });
+        Ok(())
+    }
+
+    /// The cursor stays on the pass; the operator is asked (with `--yes`: re-knit).
+    fn flag_late(&mut self, late: Late) {
+        self.next = late.pass;
+        let what = if late.ours {
+            "its row reached the board after the carriage had entered the needles"
+        } else {
+            "the carriage ran before the board asked for any row"
+        };
+        let text = format!(
+            "{}: {what} ({} carriage pass{} without the right row). Rip back {}, then answer \
+             reknit{}",
+            self.describe(late.pass),
+            late.traversals,
+            if late.traversals == 1 { "" } else { "es" },
+            if late.traversals == 1 {
+                "that row".to_string()
+            } else {
+                format!("those {} rows", late.traversals)
+            },
+            if late.ours && late.traversals == 1 {
+                " (or keep to leave it as knitted)"
+            } else {
+                ""
+            }
+        );
+        tracing::warn!("{text}");
+        self.question(Question::LatePass, late.pass, late.traversals, text);
+        if self.auto_confirm {
+            self.link_state(
+                LinkState::Knitting,
+                format!(
+                    "{} is knitted again (--yes)",
+                    self.describe(late.pass)
+                ),
+            );
+        } else {
+            self.late = Some(late);
+        }
+    }
+
+    /// The carriage's passes over the needles, from a report.
+    fn on_report(&mut self, s: &IndState) {
+        if self.last_report != Some((s.position, s.direction)) {
+            self.last_report = Some((s.position, s.direction));
+            self.last_motion = Instant::now();
+        }
+        if s.err != err::OK {
+            tracing::warn!(err = s.err, state = s.fsm_state, "device reports an error");
+        }
+        self.update_side(s);
+        let track = match self.line.as_mut() {
+            Some(l) => &mut l.track,
+            None => &mut self.pre,
+        };
+        track.exit_unanswered = false;
+        let Some(needle) = needle_under_selection(s.position, s.direction, s.carriage) else {
+            return;
+        };
+        let (lo, hi) = (
+            i32::from(self.plan.start_needle),
+            i32::from(self.plan.stop_needle),
+        );
+        let margin = i32::from(self.plan.spec.end_of_line_margin);
+        let inside = needle >= lo && needle <= hi;
+        let beyond = needle < lo - margin || needle > hi + margin;
+        let row_pending = match &self.line {
+            Some(l) => l.copies == 0 || l.markers > 0,
+            None => true,
+        };
+        let track = match self.line.as_mut() {
+            Some(l) => &mut l.track,
+            None => &mut self.pre,
+        };
+        if inside && !track.inside {
+            track.inside = true;
+            track.entries += 1;
+            if row_pending {
+                track.entered_early = true;
+            }
+        } else if beyond && track.inside {
+            track.inside = false;
+            track.exits += 1;
+            track.exit_unanswered = true;
+            let snapshot = *track;
+            if let Some(l) = self.line.as_mut() {
+                l.first_exit.get_or_insert(snapshot);
+            }
+        }
+    }
+
+    fn on_marker(&mut self) {
+        if let Some(abs) = self.markers.pop_front() {
+            if let Some(l) = self.line.as_mut().filter(|l| l.abs == abs) {
+                l.markers = l.markers.saturating_sub(1);
+            }
+        }
+    }
+
+    /// The carriage made a whole pass and the board did not take the line out: it is still
+    /// waiting for that line. A pass is flagged late; a move or the last row is sent again.
+    async fn line_not_taken(&mut self, link: &mut Link) -> Step<()> {
+        let Some(l) = self.line.take() else {
+            return Ok(());
+        };
+        self.pre = Track::default();
+        self.pending = Some(l.abs);
+        if let Row::Pass(p) = l.row {
+            self.flag_late(Late {
+                pass: p,
+                traversals: l.track.exits.max(1),
+                ours: false,
+            });
+        }
+        self.save_cursor(false)?;
+        self.serve_pending(link).await
+    }
+
+    /// The final blank pass is done when the board's reports show it (or left knit).
+    fn final_pass_done(&self, s: &IndState) -> bool {
+        let left_knit = s.fsm_state == FirmwareState::Init as u8
+            || s.fsm_state == FirmwareState::Ready as u8;
+        let traversed = self.line.is_some_and(|l| {
+            l.row == Row::Last && l.track.exits >= 1 && !l.track.entered_early
+        });
+        left_knit || traversed
+    }
+
+    async fn finish(&mut self, how: &str) -> Step<KnitOutcome> {
+        self.line = None;
+        self.final_wait = false;
         self.emit(KnitEvent::Finished);
         self.link_state(
             LinkState::Disconnected,
-            format!("job finished: {} passes knitted", self.plan.len()),
+            format!("job finished: {} passes knitted; {how}", self.plan.len()),
         );
         Ok(KnitOutcome::Finished)
     }
 
     async fn knit(&mut self, link: &mut Link) -> Step<KnitOutcome> {
         let mut tracker = LineTracker::new();
-        // A new request held back (pause, or waiting for the operator after a late pass).
-        let mut pending: Option<u64> = None;
-        let mut pending_late = false;
-        // The carriage is knitting the next pass without its line.
-        let mut late_next = false;
-        let mut awaiting_rip_back = false;
         let mut resend_gap = self.t.line_resend;
         let mut resend_at = Instant::now() + resend_gap;
-        let mut last_motion = Instant::now();
-        let mut last_report: Option<(u8, u8)> = None;
         let mut bad_requests = 0u32;
+        let started = Instant::now();
+        let final_deadline = |s: &Session| {
+            s.t.final_pass
+                .filter(|_| s.final_wait)
+                .map(|d| Instant::now() + d)
+        };
+        let mut final_by: Option<Instant> = None;
+        self.last_motion = Instant::now();
 
         loop {
-            let line_out = self.serving.is_some() && pending.is_none();
-            let deadline = line_out.then(|| {
-                let stall = last_motion + self.t.stall;
-                if self.paused {
-                    resend_at
-                } else {
-                    resend_at.min(stall)
-                }
-            });
+            if self.final_wait && final_by.is_none() {
+                final_by = final_deadline(self);
+            }
+            let waiting_answer = self.late.is_some() || self.paused;
+            let mut deadline: Option<Instant> = None;
+            let mut at = |t: Instant| deadline = Some(deadline.map_or(t, |d: Instant| d.min(t)));
+            match &self.line {
+                Some(l) if (l.track.entries == 0 || l.probed) && !waiting_answer => at(resend_at),
+                _ => {}
+            }
+            if self.line.is_some() && !waiting_answer && !self.final_wait {
+                at(self.last_motion + self.t.stall);
+            }
+            if tracker.last().is_none() && self.pre.entries == 0 {
+                at(started + self.t.first_request);
+            }
+            if let Some(f) = final_by {
+                at(f);
+            }
             match self.next_input(link, deadline).await? {
                 Input::Device(DeviceMessage::ReqLine { line, .. }) => {
                     match tracker.classify(line) {
                         Request::New { abs } => {
                             bad_requests = 0;
-                            last_motion = Instant::now();
+                            self.last_motion = Instant::now();
                             resend_gap = self.t.line_resend;
                             resend_at = Instant::now() + resend_gap;
-                            // A slow host: reports of the carriage already inside the range on the
-                            // new pass were queued behind this request.
-                            let prev_dir = self.serving.and_then(|s| s.inside_dir);
-                            let late = std::mem::take(&mut late_next)
-                            || link.queued().any(|m| match m {
-                                DeviceMessage::IndState(s) => {
-                                    matches!((self.inside_range(s), prev_dir), (Some(d), Some(p)) if d != p)
-                                }
-                                _ => false,
-                            });
-                            let confirmed = self.confirm_serving();
-                            if let Confirmed::Late(pass) = confirmed {
-                                awaiting_rip_back |= self.ask_rip_back(pass);
-                            }
-                            if awaiting_rip_back || self.paused {
-                                pending = Some(abs);
-                                pending_late = late;
-                            } else if self.next >= self.plan.len() {
-                                let done = match confirmed {
-                                    Confirmed::Done(pass) => Some(pass),
-                                    _ => None,
-                                };
-                                return self.finish(link, abs, done).await;
-                            } else {
-                                self.serve(link, abs, late).await?;
-                            }
-                            self.save_cursor(false)?;
-                            match confirmed {
-                                Confirmed::Done(pass) => self.emit(KnitEvent::PassDone {
-                                    pass,
-                                    course: self.plan.course_of(pass),
-                                }),
-                                Confirmed::Late(_) | Confirmed::Nothing => {}
-                            }
+                            // Everything the device said before this request was handled
+                            // already (messages come in the device's order).
+                            self.on_new_request(link, abs).await?;
                         }
-                        Request::Repeat { abs } => {
-                            if pending != Some(abs) {
-                                if let Some(s) = self.serving.filter(|s| s.abs == abs) {
-                                    let msg = self.line_message(abs, s.pass);
-                                    link.send(&msg).await.map_err(Stop::Lost)?;
-                                }
+                        Request::Repeat { abs } => match self.line {
+                            // The answer to a probe, or the carriage went in without the row:
+                            // the board still waits for this line.
+                            Some(l) if l.abs == abs && (l.probed || l.track.entries > 0) => {
+                                self.line_not_taken(link).await?;
                             }
-                        }
+                            // The device got a copy with a wrong number: it wants this one.
+                            Some(l) if l.abs == abs => self.send_copy(link).await?,
+                            _ => {}
+                        },
                         Request::OutOfSequence { got, expected } => {
                             bad_requests += 1;
                             tracing::warn!(got, expected, "out-of-sequence line request");
@@ -883,81 +1361,67 @@ impl Session {
                                 );
                                 return Err(self.stop_safely(link, reason).await);
                             }
-                            // Re-sending the current line makes the firmware repeat its request
-                            // with the number it really wants.
-                            if let Some(s) = self.serving {
-                                let msg = self.line_message(s.abs, s.pass);
-                                link.send(&msg).await.map_err(Stop::Lost)?;
+                            // Device messages carry no CRC: a mangled request. Re-sending the
+                            // line last validly requested (the board still holds it) makes the
+                            // firmware repeat its request with the number it really wants.
+                            link.drain().map_err(Stop::Lost)?;
+                            if !link.has_queued() && self.line.is_some() {
+                                self.send_copy(link).await?;
                             }
                         }
                     }
                 }
                 Input::Device(DeviceMessage::IndState(s)) => {
-                    if last_report != Some((s.position, s.direction)) {
-                        last_report = Some((s.position, s.direction));
-                        last_motion = Instant::now();
+                    // The firmware requests the next line right after the report that shows
+                    // the carriage past the margin; another report first means it did not:
+                    // the row was never taken (as does a second traversal).
+                    let not_taken = self.line.is_some_and(|l| {
+                        l.row != Row::Last && l.track.exit_unanswered
+                    });
+                    self.on_report(&s);
+                    if self.final_wait && self.final_pass_done(&s) {
+                        return self.finish("the board ended the job").await;
                     }
-                    if s.err != err::OK {
-                        tracing::warn!(err = s.err, state = s.fsm_state, "device reports an error");
-                    }
-                    if let Some(dir) = self.inside_range(&s) {
-                        if pending.is_some() {
-                            pending_late = true;
-                        } else if let Some(sv) = self.serving.as_mut() {
-                            match sv.inside_dir {
-                                None => sv.inside_dir = Some(dir),
-                                Some(d0) if d0 != dir => late_next = true,
-                                Some(_) => {}
-                            }
-                        }
+                    let unsure = not_taken || self.line.is_some_and(|l| l.track.entries >= 2);
+                    if unsure && self.line.is_some_and(|l| !l.probed) {
+                        self.send_probe(link).await?;
+                        resend_at = Instant::now() + self.t.line_resend;
                     }
                 }
+                Input::Device(DeviceMessage::CnfInfo { .. }) => self.on_marker(),
                 Input::Device(_) | Input::Nothing => {}
-                Input::Command(cmd) => match cmd {
-                    OperatorCommand::Cancel => return Err(self.cancel(link).await),
-                    OperatorCommand::Pause => {
-                        if !self.paused {
-                            self.paused = true;
-                            let pass = self.resume_point();
-                            self.emit(KnitEvent::Paused { pass });
-                            self.link_state(
-                                LinkState::Paused,
-                                format!(
-                                    "paused: the machine gets no new line after {}",
-                                    self.describe(pass)
-                                ),
-                            );
-                        }
+                Input::Command(cmd) => {
+                    if let Some(outcome) = self.knit_command(link, cmd).await? {
+                        return Ok(outcome);
                     }
-                    OperatorCommand::Resume | OperatorCommand::ConfirmResume => {
-                        if cmd == OperatorCommand::Resume && self.paused {
-                            self.paused = false;
-                            self.emit(KnitEvent::Resumed {
-                                pass: self.resume_point(),
-                            });
-                            self.link_state(LinkState::Knitting, "resumed".to_string());
-                        }
-                        awaiting_rip_back = false;
-                        if !self.paused {
-                            if let Some(abs) = pending.take() {
-                                let late = std::mem::take(&mut pending_late);
-                                if let Some(outcome) = self.serve(link, abs, late).await? {
-                                    return Ok(outcome);
-                                }
-                                last_motion = Instant::now();
-                                resend_gap = self.t.line_resend;
-                                resend_at = Instant::now() + resend_gap;
-                            }
-                        }
-                    }
-                    OperatorCommand::Back { .. } | OperatorCommand::Jump { .. } => {
-                        self.navigate(&cmd).await?;
-                    }
-                    OperatorCommand::Step => {}
-                },
+                }
                 Input::Timeout => {
                     let now = Instant::now();
-                    if !self.paused && now >= last_motion + self.t.stall {
+                    if final_by.is_some_and(|f| now >= f) {
+                        tracing::warn!("no final blank pass reported in time");
+                        return self
+                            .finish("the final blank pass was not reported in time")
+                            .await;
+                    }
+                    if tracker.last().is_none()
+                        && self.pre.entries == 0
+                        && now >= started + self.t.first_request
+                    {
+                        let _ = link.send(&HostMessage::Quit).await;
+                        return Err(Stop::PowerCycle(format!(
+                            "the board did not ask for the first row within {} s after start: \
+                             it was not reset (a board that does not reset on DTR, or reset = \
+                             none). Switch it off and on (unplug and replug its USB cable), \
+                             then confirm",
+                            self.t.first_request.as_secs_f32()
+                        )));
+                    }
+                    let waiting_answer = self.late.is_some() || self.paused;
+                    if self.line.is_some()
+                        && !waiting_answer
+                        && !self.final_wait
+                        && now >= self.last_motion + self.t.stall
+                    {
                         let pass = self.resume_point();
                         let reason = format!(
                             "the carriage has not moved for {} s during {}: jammed? Clear it, \
@@ -968,57 +1432,102 @@ impl Session {
                         return Err(self.stop_safely(link, reason).await);
                     }
                     if now >= resend_at {
-                        if let Some(s) = self.serving {
-                            let msg = self.line_message(s.abs, s.pass);
-                            link.send(&msg).await.map_err(Stop::Lost)?;
+                        // Drain and judge everything readable before any re-send.
+                        link.drain().map_err(Stop::Lost)?;
+                        if link.has_queued() {
+                            // Judge those first; the timer fires again right after.
+                            resend_at = now;
+                        } else {
+                            let due = self.line.is_some_and(|l| l.track.entries == 0)
+                                && !waiting_answer;
+                            if due {
+                                self.send_copy(link).await?;
+                            } else if self.line.is_some_and(|l| l.probed) {
+                                // The probe (or its answer) got lost.
+                                self.send_probe(link).await?;
+                            }
+                            resend_gap = (resend_gap * 2).min(self.t.line_resend_max);
+                            resend_at = now + resend_gap;
                         }
-                        resend_gap = (resend_gap * 2).min(self.t.line_resend_max);
-                        resend_at = now + resend_gap;
                     }
                 }
             }
         }
     }
 
-    /// The line out was knitted (the next one was requested).
-    fn confirm_serving(&mut self) -> Confirmed {
-        match self.serving.take() {
-            None => Confirmed::Nothing,
-            Some(s) if s.late => {
-                // Knit it again on the next line: the row started with the previous pattern.
-                self.next = s.pass;
-                Confirmed::Late(s.pass)
+    /// An operator command while knitting.
+    async fn knit_command(
+        &mut self,
+        link: &mut Link,
+        cmd: OperatorCommand,
+    ) -> Step<Option<KnitOutcome>> {
+        match cmd {
+            OperatorCommand::Cancel => return Err(self.cancel(link).await),
+            OperatorCommand::Pause => {
+                if !self.paused {
+                    self.paused = true;
+                    let pass = self.resume_point();
+                    self.emit(KnitEvent::Paused { pass });
+                    self.link_state(
+                        LinkState::Paused,
+                        format!(
+                            "paused: the machine gets no new line after {}",
+                            self.describe(pass)
+                        ),
+                    );
+                }
             }
-            Some(s) => Confirmed::Done(s.pass),
+            OperatorCommand::Resume => {
+                if self.paused {
+                    self.paused = false;
+                    self.emit(KnitEvent::Resumed {
+                        pass: self.resume_point(),
+                    });
+                    self.link_state(LinkState::Knitting, "resumed".to_string());
+                }
+                self.serve_pending(link).await?;
+            }
+            OperatorCommand::Reknit | OperatorCommand::ConfirmResume => {
+                if let Some(late) = self.late.take() {
+                    self.link_state(
+                        self.current_state(),
+                        format!("{} is knitted again", self.describe(late.pass)),
+                    );
+                }
+                self.serve_pending(link).await?;
+            }
+            OperatorCommand::KeepPass => match self.late {
+                Some(late) if late.ours && late.traversals == 1 => {
+                    self.late = None;
+                    self.next = late.pass + 1;
+                    self.confirm(late.pass)?;
+                    self.link_state(
+                        self.current_state(),
+                        format!("{} kept as knitted", self.describe(late.pass)),
+                    );
+                    self.serve_pending(link).await?;
+                }
+                Some(late) => self.link_state(
+                    LinkState::WaitingForOperator,
+                    format!(
+                        "{} cannot be kept ({} carriage passes without its row): rip back and \
+                         answer reknit",
+                        self.describe(late.pass),
+                        late.traversals
+                    ),
+                ),
+                None => {}
+            },
+            OperatorCommand::Back { .. } | OperatorCommand::Jump { .. } => {
+                self.navigate(&cmd).await?;
+                self.serve_pending(link).await?;
+            }
+            OperatorCommand::Step => {
+                if self.final_wait {
+                    return self.finish("the operator reported the final pass").await.map(Some);
+                }
+            }
         }
+        Ok(None)
     }
-
-    /// Tells the operator a pass was spoiled by a late line; returns whether to wait for them.
-    fn ask_rip_back(&self, pass: u32) -> bool {
-        let message = format!(
-            "{} started before its line reached the machine (host too slow): the row began with \
-             the previous pattern. Rip it back; it is knitted again",
-            self.describe(pass)
-        );
-        self.emit(KnitEvent::NeedsConfirmation {
-            pass,
-            course: self.plan.course_of(pass),
-        });
-        if self.auto_confirm {
-            self.link_state(
-                LinkState::Knitting,
-                format!("{message} (confirmed by --yes)"),
-            );
-            false
-        } else {
-            self.link_state(LinkState::WaitingForOperator, message);
-            true
-        }
-    }
-}
-
-enum Confirmed {
-    Nothing,
-    Done(u32),
-    Late(u32),
 }
