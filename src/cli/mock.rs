@@ -105,7 +105,10 @@ pub fn run(args: Args) -> miette::Result<()> {
         for line in std::io::stdin().lock().lines() {
             let Ok(line) = line else { break };
             let mut words = line.split_whitespace();
-            match (words.next(), words.next().and_then(|w| w.parse::<u64>().ok())) {
+            match (
+                words.next(),
+                words.next().and_then(|w| w.parse::<u64>().ok()),
+            ) {
                 (Some("clear-jam" | "unjam"), _) => operator.clear_jam(),
                 (Some("power-cycle"), ms) => {
                     operator.power_cycle(Duration::from_millis(ms.unwrap_or(500)))

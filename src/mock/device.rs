@@ -482,8 +482,7 @@ impl Device {
     }
 
     fn fw_needle(&self) -> Option<i32> {
-        let offset = if self.fw_carriage == carriage::NONE || self.enc_dir == direction::UNKNOWN
-        {
+        let offset = if self.fw_carriage == carriage::NONE || self.enc_dir == direction::UNKNOWN {
             0
         } else {
             selection_offset(self.enc_dir, self.fw_carriage)
@@ -1257,7 +1256,10 @@ mod tests {
         );
         dev.on_payload(t + 3 * MS, &line(0, vec![0; 25], 0));
         dev.on_payload(t + 3 * MS, &line(9, vec![0xFF; 25], 0));
-        assert!(dev.take_outputs().is_empty(), "no re-request without a request out");
+        assert!(
+            dev.take_outputs().is_empty(),
+            "no re-request without a request out"
+        );
         assert_eq!(dev.line_buf[0], 0xFF, "copied all the same");
     }
 

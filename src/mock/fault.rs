@@ -104,7 +104,9 @@ impl FromStr for Fault {
                 ms: ms.unwrap_or(500),
             },
             "jam" => FaultKind::Jam,
-            "impatient" => FaultKind::Impatient { ms: ms.unwrap_or(0) },
+            "impatient" => FaultKind::Impatient {
+                ms: ms.unwrap_or(0),
+            },
             "slow-host" => FaultKind::SlowHost {
                 ms: ms.unwrap_or(370),
             },

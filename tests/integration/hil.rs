@@ -84,7 +84,11 @@ fn assert_knitted(records: &[PassRecord], expected: &[Pass], what: &str) {
         } else {
             "-"
         };
-        assert_eq!(r.direction, dir, "{what}: direction of stream pass {}", p.pass);
+        assert_eq!(
+            r.direction, dir,
+            "{what}: direction of stream pass {}",
+            p.pass
+        );
     }
 }
 
@@ -260,7 +264,10 @@ knitd_test!(hil_full_job_longer_than_256_lines, |dir| {
     let status = m.stop();
     assert_knitted(&status.passes, &expected, "full job");
     assert_eq!(empty_passes(&status.passes), 1, "only the final blank pass");
-    assert_eq!(status.stats.dtr_resets, 1, "the board was reset before the job");
+    assert_eq!(
+        status.stats.dtr_resets, 1,
+        "the board was reset before the job"
+    );
     // The pass file holds the same as the in-memory status.
     let file = knitd::mock::read_pass_records(&dir.join("record.jsonl")).unwrap();
     assert_eq!(file, status.passes);
@@ -350,7 +357,11 @@ fn late_bytes(dir: &Path, report_every: u32) {
     let traversals = flagged.last().map_or(0, |&(_, t)| t);
     // The cursor never moved past pass 8 before it was knitted right.
     let done = passes_done(&run.events);
-    assert_eq!(done, (0..30).collect::<Vec<_>>(), "each pass confirmed once, in order");
+    assert_eq!(
+        done,
+        (0..30).collect::<Vec<_>>(),
+        "each pass confirmed once, in order"
+    );
     let status = m.stop();
     assert_spoiled_then_reknitted(&status.passes, &expected, 8, traversals);
 }
@@ -367,7 +378,10 @@ fn assert_spoiled_then_reknitted(
     let k = traversals as usize;
     assert!(k >= 1, "{records:?}");
     assert_knitted(&records[..pass], &expected[..pass], "before the late pass");
-    assert!(records[pass].late, "the board's own view: pass {pass} began before its row");
+    assert!(
+        records[pass].late,
+        "the board's own view: pass {pass} began before its row"
+    );
     let mut i = pass + k;
     if k % 2 == 1 {
         assert!(
@@ -553,47 +567,54 @@ knitd_test!(hil_back_up_and_reknit_keeps_directions, |dir| {
     want.extend_from_slice(&expected[k - 3..]);
     assert_knitted(&status.passes, &want, "back 3");
     let done = passes_done(&run.events);
-    assert_eq!(done.len(), want.len(), "every knitted pass was confirmed once");
+    assert_eq!(
+        done.len(),
+        want.len(),
+        "every knitted pass was confirmed once"
+    );
 });
 
 // Cancel mid-job: quit then reqInit. Sent back to back the firmware answers `EF` (the state
 // change waits for its loop): the driver must retry until the board is really initialised.
-knitd_test!(hil_cancel_leaves_an_initialised_board_and_reruns_exactly, |dir| {
-    let m = mock(dir, FaultPlan::none());
-    let j = job(dir, 60, false);
-    let expected = j.stream.passes.clone();
-    let cursor_path = j.cursor_path.clone();
-    let run = knit(&m.port(), j.clone(), |e| match e {
-        KnitEvent::PassDone { pass: 5, .. } => vec![OperatorCommand::Cancel],
-        _ => vec![],
-    });
-    let pass = match run.outcome.unwrap() {
-        KnitOutcome::Cancelled { pass } => pass,
-        other => panic!("expected a cancel, got {other:?}"),
-    };
-    assert!((6..60).contains(&pass), "cancelled at {pass}");
-    assert!(run.events.contains(&KnitEvent::Cancelled { pass }));
-    assert_eq!(Cursor::load(&cursor_path).unwrap().unwrap().pass, pass);
-    // quit + reInit accepted: the machine stops selecting and is initialised, not left in
-    // wait-for-machine by an ignored EF.
-    let s = m.status();
-    assert!(
-        matches!(s.state, FirmwareState::Init | FirmwareState::Ready),
-        "state after cancel: {:?}",
-        s.state
-    );
-    // Re-run on the same board: it resumes at the cursor, needle-exact.
-    let before = m.status().passes.len();
-    let run = knit(&m.port(), j, reknit_script);
-    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
-    assert_board_finished(&m, 1);
-    let status = m.stop();
-    assert_knitted(
-        &status.passes[before..],
-        &expected[pass as usize..],
-        "re-run after cancel",
-    );
-});
+knitd_test!(
+    hil_cancel_leaves_an_initialised_board_and_reruns_exactly,
+    |dir| {
+        let m = mock(dir, FaultPlan::none());
+        let j = job(dir, 60, false);
+        let expected = j.stream.passes.clone();
+        let cursor_path = j.cursor_path.clone();
+        let run = knit(&m.port(), j.clone(), |e| match e {
+            KnitEvent::PassDone { pass: 5, .. } => vec![OperatorCommand::Cancel],
+            _ => vec![],
+        });
+        let pass = match run.outcome.unwrap() {
+            KnitOutcome::Cancelled { pass } => pass,
+            other => panic!("expected a cancel, got {other:?}"),
+        };
+        assert!((6..60).contains(&pass), "cancelled at {pass}");
+        assert!(run.events.contains(&KnitEvent::Cancelled { pass }));
+        assert_eq!(Cursor::load(&cursor_path).unwrap().unwrap().pass, pass);
+        // quit + reInit accepted: the machine stops selecting and is initialised, not left in
+        // wait-for-machine by an ignored EF.
+        let s = m.status();
+        assert!(
+            matches!(s.state, FirmwareState::Init | FirmwareState::Ready),
+            "state after cancel: {:?}",
+            s.state
+        );
+        // Re-run on the same board: it resumes at the cursor, needle-exact.
+        let before = m.status().passes.len();
+        let run = knit(&m.port(), j, reknit_script);
+        assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
+        assert_board_finished(&m, 1);
+        let status = m.stop();
+        assert_knitted(
+            &status.passes[before..],
+            &expected[pass as usize..],
+            "re-run after cancel",
+        );
+    }
+);
 
 // One first line request per power-up: a second job on a board that has knitted before.
 knitd_test!(hil_second_job_on_a_used_board_is_exact, |dir| {
@@ -627,68 +648,78 @@ knitd_test!(hil_second_job_on_a_used_board_is_exact, |dir| {
 // A resume at a pass that starts from the right: after init the board is ready past
 // position 30 moving right (the carriage at the left), so an empty carriage move comes
 // first and the pass is knitted right to left as planned.
-knitd_test!(hil_resume_at_a_pass_from_the_other_side_keeps_its_direction, |dir| {
-    let m = mock(dir, FaultPlan::none());
-    let j = job(dir, 20, false);
-    let expected = j.stream.passes.clone();
-    assert_eq!(expected[7].direction, Direction::Left);
-    Cursor {
-        job_id: j.job_id.clone(),
-        pass: 7,
-        course: Some(7),
-        total_passes: 20,
-        finished: false,
+knitd_test!(
+    hil_resume_at_a_pass_from_the_other_side_keeps_its_direction,
+    |dir| {
+        let m = mock(dir, FaultPlan::none());
+        let j = job(dir, 20, false);
+        let expected = j.stream.passes.clone();
+        assert_eq!(expected[7].direction, Direction::Left);
+        Cursor {
+            job_id: j.job_id.clone(),
+            pass: 7,
+            course: Some(7),
+            total_passes: 20,
+            finished: false,
+        }
+        .save(&j.cursor_path)
+        .unwrap();
+        let run = knit(&m.port(), j, reknit_script);
+        assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
+        assert_board_finished(&m, 1);
+        let status = m.stop();
+        assert_eq!(
+            status.passes[0].selected,
+            Vec::<u16>::new(),
+            "a carriage move first"
+        );
+        assert_eq!(status.passes[0].direction, "+");
+        assert_knitted(&status.passes, &expected[7..], "resume at 7");
     }
-    .save(&j.cursor_path)
-    .unwrap();
-    let run = knit(&m.port(), j, reknit_script);
-    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
-    assert_board_finished(&m, 1);
-    let status = m.stop();
-    assert_eq!(status.passes[0].selected, Vec::<u16>::new(), "a carriage move first");
-    assert_eq!(status.passes[0].direction, "+");
-    assert_knitted(&status.passes, &expected[7..], "resume at 7");
-});
+);
 
 // A board that does not reset on DTR, already used: the driver notices that the first line
 // request does not come, asks for a power cycle, and knits exactly after it.
-knitd_test!(hil_a_board_that_ignores_dtr_is_power_cycled_on_request, |dir| {
-    let m = Arc::new(
-        MockMachine::start(MockConfig {
-            dtr_reset: false,
-            ..mock_config(dir, FaultPlan::none())
-        })
-        .unwrap(),
-    );
-    let first = job(dir, 11, false);
-    let run = knit(&m.port(), first.clone(), no_script);
-    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
-    let before = m.status().passes.len();
-    let second = KnitJob {
-        job_id: "second".into(),
-        stream: stream_with(15, 3),
-        cursor_path: dir.join("second.json"),
-        ..first
-    };
-    let expected = second.stream.passes.clone();
-    let operator = m.clone();
-    let run = knit(&m.port(), second, move |e| match e {
-        KnitEvent::Question {
-            question: Question::PowerCycle,
-            ..
-        } => {
-            operator.power_cycle(Duration::from_millis(200));
-            vec![OperatorCommand::Step]
-        }
-        _ => vec![],
-    });
-    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
-    assert_eq!(questions(&run.events, Question::PowerCycle).len(), 1);
-    let status = m.status();
-    assert_eq!(status.stats.dtr_resets, 0, "this board ignores DTR");
-    assert_eq!(status.unplugs, 1);
-    assert_knitted(&status.passes[before..], &expected, "after the power cycle");
-});
+knitd_test!(
+    hil_a_board_that_ignores_dtr_is_power_cycled_on_request,
+    |dir| {
+        let m = Arc::new(
+            MockMachine::start(MockConfig {
+                dtr_reset: false,
+                ..mock_config(dir, FaultPlan::none())
+            })
+            .unwrap(),
+        );
+        let first = job(dir, 11, false);
+        let run = knit(&m.port(), first.clone(), no_script);
+        assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
+        let before = m.status().passes.len();
+        let second = KnitJob {
+            job_id: "second".into(),
+            stream: stream_with(15, 3),
+            cursor_path: dir.join("second.json"),
+            ..first
+        };
+        let expected = second.stream.passes.clone();
+        let operator = m.clone();
+        let run = knit(&m.port(), second, move |e| match e {
+            KnitEvent::Question {
+                question: Question::PowerCycle,
+                ..
+            } => {
+                operator.power_cycle(Duration::from_millis(200));
+                vec![OperatorCommand::Step]
+            }
+            _ => vec![],
+        });
+        assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
+        assert_eq!(questions(&run.events, Question::PowerCycle).len(), 1);
+        let status = m.status();
+        assert_eq!(status.stats.dtr_resets, 0, "this board ignores DTR");
+        assert_eq!(status.unplugs, 1);
+        assert_knitted(&status.passes[before..], &expected, "after the power cycle");
+    }
+);
 
 knitd_test!(hil_wrong_machine_code_is_refused, |dir| {
     let m = MockMachine::start(MockConfig {
@@ -830,8 +861,7 @@ knitd_test!(hil_golden_transcript_still_replays, |dir| {
         &base.join("kh868-5-passes.needles.jsonl"),
     )
     .unwrap();
-    let text =
-        std::fs::read_to_string(base.join("kh868-5-passes.mock-transcript.jsonl")).unwrap();
+    let text = std::fs::read_to_string(base.join("kh868-5-passes.mock-transcript.jsonl")).unwrap();
     let entries = knitd::mock::transcript::parse(&text).unwrap();
     let replay =
         knitd::mock::replay::Replay::start(&entries, dir.join("golden"), Duration::from_secs(5))

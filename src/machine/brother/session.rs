@@ -807,8 +807,8 @@ impl Session {
 
     /// A report that the board is ready: err 0 while in init or ready, after our cnfInit.
     fn on_ready_report(&mut self, s: &IndState) {
-        let init_or_ready = s.fsm_state == FirmwareState::Init as u8
-            || s.fsm_state == FirmwareState::Ready as u8;
+        let init_or_ready =
+            s.fsm_state == FirmwareState::Init as u8 || s.fsm_state == FirmwareState::Ready as u8;
         if s.err == err::OK && init_or_ready {
             self.carriage_seen = true;
             self.update_side(s);
@@ -1186,10 +1186,7 @@ impl Session {
         if self.auto_confirm {
             self.link_state(
                 LinkState::Knitting,
-                format!(
-                    "{} is knitted again (--yes)",
-                    self.describe(late.pass)
-                ),
+                format!("{} is knitted again (--yes)", self.describe(late.pass)),
             );
         } else {
             self.late = Some(late);
@@ -1275,11 +1272,11 @@ impl Session {
 
     /// The final blank pass is done when the board's reports show it (or left knit).
     fn final_pass_done(&self, s: &IndState) -> bool {
-        let left_knit = s.fsm_state == FirmwareState::Init as u8
-            || s.fsm_state == FirmwareState::Ready as u8;
-        let traversed = self.line.is_some_and(|l| {
-            l.row == Row::Last && l.track.exits >= 1 && !l.track.entered_early
-        });
+        let left_knit =
+            s.fsm_state == FirmwareState::Init as u8 || s.fsm_state == FirmwareState::Ready as u8;
+        let traversed = self
+            .line
+            .is_some_and(|l| l.row == Row::Last && l.track.exits >= 1 && !l.track.entered_early);
         left_knit || traversed
     }
 
@@ -1375,9 +1372,9 @@ impl Session {
                     // The firmware requests the next line right after the report that shows
                     // the carriage past the margin; another report first means it did not:
                     // the row was never taken (as does a second traversal).
-                    let not_taken = self.line.is_some_and(|l| {
-                        l.row != Row::Last && l.track.exit_unanswered
-                    });
+                    let not_taken = self
+                        .line
+                        .is_some_and(|l| l.row != Row::Last && l.track.exit_unanswered);
                     self.on_report(&s);
                     if self.final_wait && self.final_pass_done(&s) {
                         return self.finish("the board ended the job").await;
@@ -1438,8 +1435,8 @@ impl Session {
                             // Judge those first; the timer fires again right after.
                             resend_at = now;
                         } else {
-                            let due = self.line.is_some_and(|l| l.track.entries == 0)
-                                && !waiting_answer;
+                            let due =
+                                self.line.is_some_and(|l| l.track.entries == 0) && !waiting_answer;
                             if due {
                                 self.send_copy(link).await?;
                             } else if self.line.is_some_and(|l| l.probed) {
@@ -1524,7 +1521,10 @@ impl Session {
             }
             OperatorCommand::Step => {
                 if self.final_wait {
-                    return self.finish("the operator reported the final pass").await.map(Some);
+                    return self
+                        .finish("the operator reported the final pass")
+                        .await
+                        .map(Some);
                 }
             }
         }
