@@ -79,6 +79,7 @@ pub fn run(args: Args) -> miette::Result<()> {
         dtr_reset: !args.no_dtr_reset,
         boot: Duration::from_millis(args.boot_ms),
         patience: args.patience_ms.map(Duration::from_millis),
+        realtime: false,
     })?;
     let mock = Arc::new(mock);
     let status = mock.status();

@@ -57,6 +57,9 @@ pub struct MockConfig {
     /// A careful operator waits at every turn for the beep of an accepted line; after this
     /// long they move on anyway (`None`: they wait as long as it takes).
     pub patience: Option<Duration>,
+    /// Ask for real-time scheduling for the mock's thread (the bench: the device side must
+    /// not be what is slow on a busy host).
+    pub realtime: bool,
 }
 
 impl Default for MockConfig {
@@ -72,6 +75,7 @@ impl Default for MockConfig {
             dtr_reset: true,
             boot: Duration::from_millis(1000),
             patience: None,
+            realtime: false,
         }
     }
 }
@@ -157,6 +161,11 @@ impl MockMachine {
         let thread = std::thread::Builder::new()
             .name("knitd-mock".into())
             .spawn(move || {
+                if config.realtime {
+                    if let Err(e) = crate::machine::brother::realtime::raise_current_thread() {
+                        tracing::debug!(error = %e, "the mock runs at normal priority");
+                    }
+                }
                 let runtime = match tokio::runtime::Builder::new_current_thread()
                     .enable_all()
                     .build()

@@ -16,6 +16,7 @@ pub mod link;
 pub mod message;
 pub mod plan;
 pub mod protocol;
+pub mod realtime;
 pub mod session;
 pub mod slip;
 pub mod stream_file;
