@@ -107,6 +107,10 @@ fn print_event(event: &KnitEvent, total: usize, yes: bool) {
             Question::PowerCycle => eprintln!("{text}: type d when done."),
         },
         KnitEvent::Instruction { text, .. } => eprintln!("{text}(Enter when done)"),
+        KnitEvent::Moved { pass, course, .. } => match course {
+            Some(c) => eprintln!("moved: course {c} (pass {pass}) is knitted next"),
+            None => eprintln!("moved: pass {pass} is knitted next"),
+        },
         KnitEvent::Paused { pass } => eprintln!("paused before pass {pass}"),
         KnitEvent::Resumed { pass } => eprintln!("resumed at pass {pass}"),
         KnitEvent::Finished => eprintln!("finished"),
