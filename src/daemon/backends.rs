@@ -11,6 +11,7 @@ use std::time::Duration;
 use futures::future::BoxFuture;
 use tokio::sync::{broadcast, mpsc};
 
+use crate::machine::brother::board::BoardOptions;
 use crate::machine::brother::session::{run_job, KnitJob, KnitOutcome, Timeouts};
 use crate::machine::brother::stream_file::read_needle_stream;
 use crate::machine::brother::{run_assist, DriverError};
@@ -96,6 +97,8 @@ impl Knitter for BrotherKnitter {
                     cursor_path: request.cursor_path,
                     auto_confirm: request.auto_confirm,
                     timeouts: Timeouts::default(),
+                    // No board: nothing to reset.
+                    board: BoardOptions::default(),
                 };
                 return outcome(run_assist(job, commands, events).await);
             }

@@ -174,6 +174,12 @@ impl SessionWatch {
                 self.moved_after = None;
                 self.confirmation = Some(KnitPosition { pass, course });
             }
+            // A question (late pass, final blank pass, power cycle) is about this pass; the
+            // text reaches the console as the link detail that comes with it.
+            KnitEvent::Question { pass, course, .. } => {
+                self.at(pass, course);
+                self.moved_after = None;
+            }
             KnitEvent::Instruction { pass, course, .. } => {
                 self.at(pass, course);
                 self.moved_after = None;

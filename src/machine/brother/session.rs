@@ -598,12 +598,13 @@ impl Session {
     /// has it), so N counts back from the pass after it; the target is served on the next
     /// line request (after a carriage-move pass when the carriage is on the wrong side).
     async fn navigate(&mut self, cmd: &OperatorCommand) -> Step<()> {
-        let from = match self.line {
+        let on_machine = match self.line {
             Some(LineOut {
                 row: Row::Pass(p), ..
-            }) => p + 1,
-            _ => self.next,
+            }) => Some(p),
+            _ => None,
         };
+        let from = on_machine.map_or(self.next, |p| p + 1);
         let target = match *cmd {
             OperatorCommand::Back { courses } => self.plan.back_from(from, courses),
             OperatorCommand::Jump { course } => match self.plan.first_pass_of_course(course) {
@@ -624,7 +625,7 @@ impl Session {
         self.emit(KnitEvent::Moved {
             pass: target,
             course: self.plan.course_of(target),
-            on_machine: self.serving.map(|s| s.pass),
+            on_machine,
         });
         self.link_state(
             self.current_state(),
