@@ -128,7 +128,9 @@ fn one_run(args: &Args) -> miette::Result<Measured> {
         .build()
         .into_diagnostic()?;
     let realtime = if want_rt {
-        match runtime.block_on(async { tokio::task::spawn(async { realtime::is_realtime() }).await }) {
+        match runtime
+            .block_on(async { tokio::task::spawn(async { realtime::is_realtime() }).await })
+        {
             Ok(true) => "SCHED_FIFO".to_string(),
             _ => "normal (real-time scheduling refused: not root / no CAP_SYS_NICE?)".to_string(),
         }
@@ -203,7 +205,9 @@ pub fn run(args: Args) -> miette::Result<()> {
         std::thread::sleep(Duration::from_millis(300));
         let load = load_average();
         let m = one_run(&args)?;
-        println!("  busy run: {burners} busy-loop processes started by the bench; load average {load}");
+        println!(
+            "  busy run: {burners} busy-loop processes started by the bench; load average {load}"
+        );
         m
     };
     print_run("busy", &busy, args.passes);

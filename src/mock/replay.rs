@@ -1,7 +1,7 @@
 //! Replays a recorded transcript against a host: the device's frames are sent in their
 //! recorded order, each after the host frames recorded before it have arrived, and every host
-//! frame must equal the recorded one. Repeats of the last host frame (retries, resends) are
-//! tolerated. A regression test: the driver must still say exactly what it said.
+//! frame must equal the recorded one. Repeats of a host frame sent since the last device frame
+//! (retries, re-sends) are tolerated. A regression test: the driver must still say exactly what it said.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -98,15 +98,20 @@ async fn run(
     };
     let mut slip = SlipDecoder::new(1024);
     let mut received: std::collections::VecDeque<Vec<u8>> = Default::default();
-    let mut last_host: Option<Vec<u8>> = None;
+    // The host frames matched since the last device frame: a retry or re-send repeats one of
+    // them (a line re-send is the cnfLine and its reqInfo).
+    let mut burst: Vec<Vec<u8>> = Vec::new();
+    let mut device_since_host = false;
     let mut buf = [0u8; 512];
     let hex = |b: &[u8]| b.iter().map(|x| format!("{x:02x}")).collect::<String>();
     let mut i = 0;
-    while i < script.len() {
+    let mut outcome = Ok(());
+    'script: while i < script.len() {
         let (from, payload) = &script[i];
         if *from == From::Device {
             pty.write(&slip::encode(payload));
             report.device_frames_sent += 1;
+            device_since_host = true;
             i += 1;
             continue;
         }
@@ -118,31 +123,57 @@ async fn run(
                 Ok(Ok(n)) if n > 0 => received.extend(slip.push_collect(&buf[..n])),
                 // No host yet (EIO until the slave is opened): poll.
                 Ok(_) => {
-                    pty.reregister().map_err(|e| e.to_string())?;
+                    if let Err(e) = pty.reregister() {
+                        outcome = Err(e.to_string());
+                        break 'script;
+                    }
                     tokio::time::sleep(Duration::from_millis(5)).await
                 }
                 Err(_) => {
-                    return Err(format!(
+                    outcome = Err(format!(
                         "entry {i}: no host frame within {} ms, expected {}",
                         idle.as_millis(),
                         hex(payload)
-                    ))
+                    ));
+                    break 'script;
                 }
             }
         };
         if got == *payload {
             report.host_frames_matched += 1;
-            last_host = Some(got);
+            if std::mem::take(&mut device_since_host) {
+                burst.clear();
+            }
+            burst.push(got);
             i += 1;
-        } else if last_host.as_ref() == Some(&got) {
+        } else if burst.contains(&got) {
             report.repeats_tolerated += 1;
         } else {
-            return Err(format!(
+            outcome = Err(format!(
                 "entry {i}: the host sent {}, the transcript has {}",
                 hex(&got),
                 hex(payload)
             ));
+            break 'script;
         }
     }
-    Ok(report)
+    // Stay on the line until the host closes its end (or goes quiet): closing the master
+    // hangs the slave up, and the host would lose the last frames before reading them — or,
+    // after a mismatch, reconnect for a long while instead of stopping.
+    loop {
+        match tokio::time::timeout(idle, pty.read(&mut buf)).await {
+            Ok(Ok(n)) if n > 0 => {
+                for p in slip.push_collect(&buf[..n]) {
+                    if outcome.is_ok() && !burst.contains(&p) {
+                        outcome = Err(format!("after the last entry: the host sent {}", hex(&p)));
+                    } else {
+                        report.repeats_tolerated += 1;
+                    }
+                }
+            }
+            // Closed by the host, or nothing more within `idle`.
+            Ok(_) | Err(_) => break,
+        }
+    }
+    outcome.map(|()| report)
 }

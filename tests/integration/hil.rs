@@ -184,8 +184,11 @@ fn knit(
             }
             driver.await.expect("driver task")
         })
-        .await
-        .expect("the job ends within 90 s");
+        .await;
+        let Ok(outcome) = outcome else {
+            let last = &events[events.len().saturating_sub(30)..];
+            panic!("the job did not end within 90 s; its last events: {last:#?}");
+        };
         Run { outcome, events }
     })
 }
@@ -817,6 +820,24 @@ knitd_test!(hil_kill_the_host_mid_job_and_restart, |dir| {
     assert!(cursor.finished);
 });
 
+/// A replay pins the wire sequence of a fault-free run, which has no timer re-sends: the
+/// re-send timer is set long enough that a loaded machine does not add any.
+fn replay_timeouts() -> Timeouts {
+    Timeouts {
+        line_resend: Duration::from_secs(5),
+        line_resend_max: Duration::from_secs(5),
+        ..fast_timeouts()
+    }
+}
+
+fn replay_job(dir: &Path, cursor: &str) -> KnitJob {
+    KnitJob {
+        cursor_path: dir.join(cursor),
+        timeouts: replay_timeouts(),
+        ..job(dir, 12, false)
+    }
+}
+
 knitd_test!(hil_transcript_replays_against_the_driver, |dir| {
     let transcript = dir.join("transcript.jsonl");
     let m = MockMachine::start(MockConfig {
@@ -824,7 +845,7 @@ knitd_test!(hil_transcript_replays_against_the_driver, |dir| {
         ..mock_config(dir, FaultPlan::none())
     })
     .unwrap();
-    let run = knit(&m.port(), job(dir, 12, false), no_script);
+    let run = knit(&m.port(), replay_job(dir, "cursor.json"), no_script);
     assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
     m.stop();
     let entries =
@@ -834,20 +855,23 @@ knitd_test!(hil_transcript_replays_against_the_driver, |dir| {
     let replay =
         knitd::mock::replay::Replay::start(&entries, dir.join("replay"), Duration::from_secs(5))
             .unwrap();
-    let mut j = job(dir, 12, false);
-    j.cursor_path = dir.join("cursor-replay.json");
-    let run = knit(&dir.join("replay"), j, no_script);
-    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
-    let report = replay.join().unwrap();
+    let run = knit(
+        &dir.join("replay"),
+        replay_job(dir, "cursor-replay.json"),
+        no_script,
+    );
+    // The replay's verdict first: when the driver said something else, that is the news.
+    let report = replay.join();
+    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished, "{report:?}");
+    let report = report.unwrap();
     assert!(report.host_frames_matched >= 2 * 12 + 5, "{report:?}");
 
     // A driver that says something else is caught.
     let replay =
-        knitd::mock::replay::Replay::start(&entries, dir.join("replay2"), Duration::from_secs(2))
+        knitd::mock::replay::Replay::start(&entries, dir.join("replay2"), Duration::from_secs(5))
             .unwrap();
-    let mut j = job(dir, 12, false);
+    let mut j = replay_job(dir, "cursor-replay2.json");
     j.stream.passes[4].selection = "ff".repeat(25);
-    j.cursor_path = dir.join("cursor-replay2.json");
     let _ = knit(&dir.join("replay2"), j, no_script);
     assert!(replay.join().is_err(), "a changed line must not replay");
 });
@@ -871,12 +895,13 @@ knitd_test!(hil_golden_transcript_still_replays, |dir| {
         stream,
         cursor_path: dir.join("cursor.json"),
         auto_confirm: true,
-        timeouts: fast_timeouts(),
+        timeouts: replay_timeouts(),
         board: board(),
     };
     let run = knit(&dir.join("golden"), j, no_script);
-    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
-    let report = replay.join().unwrap();
+    let report = replay.join();
+    assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished, "{report:?}");
+    let report = report.unwrap();
     // reqInfo, quit, reqInit, reqStart, 5 × (cnfLine + reqInfo marker), lastLine + marker.
     assert_eq!(report.host_frames_matched, 16, "{report:?}");
 });

@@ -32,7 +32,8 @@ use super::link::{Link, LinkLost};
 use super::message::{DeviceMessage, HostMessage, IndState};
 use super::plan::JobPlan;
 use super::protocol::{
-    err, needle_under_selection, start_flags, FirmwareState, API_VERSION, LINE_FLAG_LAST,
+    direction as protocol_direction, err, needle_under_selection, start_flags, FirmwareState,
+    API_VERSION, LINE_FLAG_LAST,
 };
 use crate::knitmap::Direction;
 use crate::machine::control::{KnitEvent, LinkState, OperatorCommand, Question};
@@ -173,8 +174,22 @@ struct Track {
     /// It entered the needles before the row was on the board (no copy sent yet, or the
     /// marker of the last copy not yet reported).
     entered_early: bool,
-    /// The last report showed it leaving the needles (a request must follow at once).
+    /// The last report showed it leaving the needles (the firmware's request for the next
+    /// line comes in the same loop pass as that report: the next message must be it).
     exit_unanswered: bool,
+    /// That exit came after the row was on the board (every copy's marker reported before
+    /// it): the firmware had the row, so no request means it did not take it (a corrupted
+    /// copy) or its request got lost.
+    exit_after_row: bool,
+}
+
+impl Track {
+    /// Traversals made: a line request is itself the firmware's word that the carriage left
+    /// the needles (with a report rate above one step it can come before the report showing
+    /// it).
+    fn traversals(&self) -> u32 {
+        self.exits + u32::from(self.inside)
+    }
 }
 
 /// The line out on the machine.
@@ -188,8 +203,18 @@ struct LineOut {
     track: Track,
     /// The track as it was when the carriage first left the needles on this line.
     first_exit: Option<Track>,
-    /// A probe was sent: the carriage left the needles without a request following.
-    probed: bool,
+    /// The last copy's marker came after the last report (a coarse report rate: the carriage
+    /// may have entered the needles between that report and the next one).
+    row_since_report: bool,
+}
+
+/// Line `n` answered again after an unexplained exit (see [`Session::answer_again`]): the
+/// original line out, until the board's reply to the new answer tells which case it was.
+#[derive(Debug, Clone, Copy)]
+struct AnsweredAgain {
+    original: LineOut,
+    /// The original pass was already flagged late (the carriage had come back to its side).
+    flagged: bool,
 }
 
 /// A late pass waiting for the operator's answer.
@@ -243,6 +268,7 @@ pub async fn run_job(
         cancel_requested: false,
         last_motion: Instant::now(),
         last_report: None,
+        answered_again: None,
     };
     let mut needs_confirm = resume > 0;
     let mut connected_before = false;
@@ -368,6 +394,8 @@ pub(crate) struct Session {
     cancel_requested: bool,
     last_motion: Instant,
     last_report: Option<(u8, u8)>,
+    /// A line answered again after an unexplained exit, until the board's reply.
+    answered_again: Option<AnsweredAgain>,
 }
 
 impl Session {
@@ -404,6 +432,8 @@ impl Session {
         self.late = None;
         self.final_wait = false;
         self.markers.clear();
+        // Whether the board took the original line is not known: it is knitted again.
+        self.answered_again = None;
     }
 
     fn describe(&self, pass: u32) -> String {
@@ -621,6 +651,9 @@ impl Session {
         };
         self.next = target;
         self.late = None;
+        // A second answer in flight no longer decides anything: the target is served next
+        // either way (a line passed over without a traversal is not confirmed).
+        self.answered_again = None;
         self.save_cursor_now(false).await?;
         self.emit(KnitEvent::Moved {
             pass: target,
@@ -1018,22 +1051,9 @@ impl Session {
         };
         match row {
             Row::Pass(p) => self.next = p + 1,
-            Row::Move => {
-                let to = if self.side == Some(Side::Left) {
-                    "right"
-                } else {
-                    "left"
-                };
-                self.link_state(
-                    LinkState::Knitting,
-                    format!(
-                        "{} starts from the other side: move the carriage to the {to} without \
-                         knitting (slip/part setting, or the yarn out of the feeder); nothing \
-                         is selected on this pass",
-                        self.describe(self.next)
-                    ),
-                );
-            }
+            // A second answer is announced once the board shows it took it (`on_marker`).
+            Row::Move if self.answered_again.is_none() => self.announce_move(),
+            Row::Move => {}
             Row::Last => {
                 self.final_wait = true;
             }
@@ -1047,10 +1067,11 @@ impl Session {
             track: Track {
                 // Carried over: traversals that began before this line was even requested.
                 exit_unanswered: false,
+                exit_after_row: false,
                 ..track
             },
             first_exit: None,
-            probed: false,
+            row_since_report: false,
         });
         self.send_copy(link).await?;
         if row == Row::Last {
@@ -1070,73 +1091,170 @@ impl Session {
         Ok(())
     }
 
-    /// Asks the board which line it waits for without giving it a row: a cnfLine with a
-    /// number it cannot want (and nothing selected) makes the firmware repeat its request —
-    /// the line out if it was not taken, the next one if its request got lost. The blank data
-    /// it copies into its buffer only blanks a pass that is already spoiled.
-    async fn send_probe(&mut self, link: &mut Link) -> Step<()> {
-        let Some(l) = self.line.as_mut() else {
+    fn announce_move(&self) {
+        let to = if self.side == Some(Side::Left) {
+            "right"
+        } else {
+            "left"
+        };
+        self.link_state(
+            LinkState::Knitting,
+            format!(
+                "{} starts from the other side: move the carriage to the {to} without knitting \
+                 (slip/part setting, or the yarn out of the feeder); nothing is selected on \
+                 this pass",
+                self.describe(self.next)
+            ),
+        );
+    }
+
+    /// The carriage left the needles after the row was on the board (every copy's marker
+    /// came before that exit report) and the board did not ask for the next line in the same
+    /// breath. Either it never took the row — a corrupted copy, whose data the firmware
+    /// copied into its buffer before the CRC check, was knitted — or it took it and its
+    /// request got lost on the way. Only the board can tell, and only a cnfLine makes the
+    /// firmware speak, so line n — the number it last asked for, nothing else — is answered
+    /// again as if newly requested: a carriage-move row when the carriage stands on the far
+    /// side of the pass's start, else (the operator is asked first) the pass's own row.
+    ///
+    /// This cannot replace a row the board is about to knit: a firmware that took the row
+    /// asks for the next line in the loop pass of that exit report, so without the request
+    /// its request is still out and no row of ours waits in its buffer (a lost request: the
+    /// buffer holds the row already knitted). The board's reply tells the case:
+    /// - it had taken the original line: it answers the copy's (for it, wrong) number with a
+    ///   request for the next line before the copy's marker ([`Session::on_new_request`]);
+    /// - it had not: it takes the new answer silently, so the marker comes first
+    ///   ([`Session::on_marker`]) and the pass is flagged late.
+    async fn answer_again(&mut self, link: &mut Link) -> Step<()> {
+        let Some(l) = self.line else {
             return Ok(());
         };
-        l.probed = true;
-        let number = (l.abs as u8).wrapping_add(128);
-        link.send_line(number, 0, &self.plan.blank, false)
-            .await
-            .map_err(Stop::Lost)
+        match l.row {
+            Row::Pass(p) => {
+                let wanted = self.plan.passes[p as usize].direction;
+                let on_its_side = self.next_traversal() == Some(wanted);
+                tracing::info!(
+                    pass = p,
+                    traversals = l.track.traversals(),
+                    "no line request after the carriage left the needles: answering line {} \
+                     again",
+                    l.abs
+                );
+                self.line = None;
+                self.pending = Some(l.abs);
+                self.next = p;
+                self.pre = Track {
+                    inside: l.track.inside,
+                    ..Track::default()
+                };
+                self.answered_again = Some(AnsweredAgain {
+                    original: l,
+                    flagged: on_its_side,
+                });
+                if on_its_side {
+                    // Back on the pass's side after passes without a request: whichever case
+                    // it is, those rows are spoiled, and the row again would have the operator
+                    // knit on top of them at the beep. Ask first; the answer serves it.
+                    self.flag_late(Late {
+                        pass: p,
+                        traversals: l.track.traversals(),
+                        ours: false,
+                    });
+                }
+                self.serve_pending(link).await
+            }
+            // Nothing to judge: the same row again (a copy the board has changes nothing).
+            Row::Move => self.send_copy(link).await,
+            // After lastLine the board asks for nothing.
+            Row::Last => Ok(()),
+        }
     }
 
     /// A new line request: judge the line it completes, then answer it (or hold it).
     async fn on_new_request(&mut self, link: &mut Link, abs: u64) -> Step<()> {
-        let completed = self.line.take();
-        let mut track = completed.map_or(self.pre, |l| l.track);
+        let mut completed = self.line.take();
+        let current = completed.map_or(self.pre, |l| l.track);
         self.pre = Track::default();
-        if let Some(first) = completed.and_then(|l| l.first_exit.filter(|_| l.probed)) {
-            // The request for this line got lost and came back on our probe: the
-            // traversals after the first exit belong to the new line, made before its row.
-            if track.entries > first.entries || track.inside {
+        if current.inside {
+            // The request came before the report showing the carriage out (a report rate
+            // above one step): it left on the side it was heading for.
+            if let Some((_, dir)) = self.last_report {
+                if dir == protocol_direction::RIGHT {
+                    self.side = Some(Side::Right);
+                } else if dir == protocol_direction::LEFT {
+                    self.side = Some(Side::Left);
+                }
+            }
+        }
+        let mut track = current;
+        let mut judge = true;
+        let mut restore_next = false;
+        if let Some(again) = self.answered_again.take() {
+            // The board asked for the next line before it reported the second answer: it had
+            // taken the original line, and this is the request that got lost (or came late).
+            let original = again.original;
+            let first = original.first_exit.unwrap_or(original.track);
+            let extra_entries = original.track.entries - first.entries + current.entries;
+            if extra_entries > 0 || current.inside {
+                // Passes after the first exit were made without the next line's row.
                 self.pre = Track {
-                    inside: track.inside,
-                    entries: track.entries - first.entries,
-                    exits: track.exits - first.exits,
+                    inside: current.inside,
+                    entries: extra_entries,
+                    exits: original.track.exits - first.exits + current.exits,
                     entered_early: true,
                     exit_unanswered: false,
+                    exit_after_row: false,
                 };
             }
             track = first;
+            completed = Some(original);
+            judge = !again.flagged;
+            restore_next = true;
+            if let (true, Row::Pass(p)) = (again.flagged, original.row) {
+                // Already flagged and being ripped back: knitted again on this line.
+                self.next = p;
+            }
         }
         let late_traversals = |t: &Track| {
-            (t.entered_early || t.entries >= 2 || t.exits >= 2).then_some(t.exits.max(1))
+            (t.entered_early || t.entries >= 2 || t.traversals() >= 2)
+                .then_some(t.traversals().max(1))
         };
         match completed.map(|l| l.row) {
-            Some(Row::Pass(p)) => match late_traversals(&track) {
-                None => self.confirm(p)?,
-                Some(traversals) => self.flag_late(Late {
-                    pass: p,
-                    traversals,
-                    ours: true,
-                }),
-            },
-            Some(Row::Move) | Some(Row::Last) => {}
-            None if track.entries > 0 => match self.late.as_mut() {
-                // A line held as not taken was taken after all (a copy still on its way):
-                // the carriage made more passes for the pass already asked about.
-                Some(late) => {
-                    late.traversals += track.exits.max(1);
-                    let late = *late;
-                    self.late = None;
-                    self.flag_late(late);
+            Some(Row::Pass(p)) if judge => {
+                if track.entries == 0 && !track.inside {
+                    // Asked for the next line without a traversal: the board had taken an
+                    // earlier copy and knitted nothing of this one (it only replaced the row).
+                    tracing::warn!(pass = p, "a line was passed over without a traversal");
+                    if self.next == p + 1 {
+                        self.next = p;
+                    }
+                } else {
+                    match late_traversals(&track) {
+                        None => {
+                            if restore_next {
+                                self.next = p + 1;
+                            }
+                            self.confirm(p)?;
+                        }
+                        Some(traversals) => self.flag_late(Late {
+                            pass: p,
+                            traversals,
+                            ours: true,
+                        }),
+                    }
                 }
-                // The carriage ran before the first request: those rows were not ours.
-                None => self.flag_late(Late {
-                    pass: self.next,
-                    traversals: track.exits.max(1),
-                    ours: false,
-                }),
-            },
+            }
+            Some(_) => {}
+            // The carriage ran before the first request: those rows were not ours.
+            None if track.entries > 0 => self.flag_late(Late {
+                pass: self.next,
+                traversals: track.traversals().max(1),
+                ours: false,
+            }),
             None => {}
         }
         if let Some(p) = self.pending.replace(abs) {
-            tracing::warn!(held = p, now = abs, "a held line was taken by the machine");
+            tracing::debug!(held = p, now = abs, "the board moved on from a held line");
         }
         self.save_cursor(false)?;
         self.serve_pending(link).await
@@ -1168,7 +1286,8 @@ impl Session {
         let what = if late.ours {
             "its row reached the board after the carriage had entered the needles"
         } else {
-            "the carriage ran before the board asked for any row"
+            "the board did not take its row before the carriage ran (a corrupted or late \
+             copy, or the carriage moved before the beep)"
         };
         let text = format!(
             "{}: {what} ({} carriage pass{} without the right row). Rip back {}, then answer \
@@ -1209,6 +1328,13 @@ impl Session {
             tracing::warn!(err = s.err, state = s.fsm_state, "device reports an error");
         }
         self.update_side(s);
+        let (row_pending, row_since_report) = match self.line.as_mut() {
+            Some(l) => (
+                l.copies == 0 || l.markers > 0,
+                std::mem::take(&mut l.row_since_report),
+            ),
+            None => (true, false),
+        };
         let track = match self.line.as_mut() {
             Some(l) => &mut l.track,
             None => &mut self.pre,
@@ -1224,24 +1350,25 @@ impl Session {
         let margin = i32::from(self.plan.spec.end_of_line_margin);
         let inside = needle >= lo && needle <= hi;
         let beyond = needle < lo - margin || needle > hi + margin;
-        let row_pending = match &self.line {
-            Some(l) => l.copies == 0 || l.markers > 0,
-            None => true,
-        };
-        let track = match self.line.as_mut() {
-            Some(l) => &mut l.track,
-            None => &mut self.pre,
-        };
         if inside && !track.inside {
             track.inside = true;
             track.entries += 1;
-            if row_pending {
+            // How far in the carriage already is: with one report per step the first report
+            // inside is at the edge; deeper means it entered between two reports, and if the
+            // row arrived between them too, it may have entered first.
+            let depth = if s.direction == protocol_direction::RIGHT {
+                needle - lo
+            } else {
+                hi - needle
+            };
+            if row_pending || (row_since_report && depth > 0) {
                 track.entered_early = true;
             }
         } else if beyond && track.inside {
             track.inside = false;
             track.exits += 1;
             track.exit_unanswered = true;
+            track.exit_after_row = !row_pending;
             let snapshot = *track;
             if let Some(l) = self.line.as_mut() {
                 l.first_exit.get_or_insert(snapshot);
@@ -1249,31 +1376,56 @@ impl Session {
         }
     }
 
+    /// A marker: the board has processed everything sent before the reqInfo it answers.
     fn on_marker(&mut self) {
-        if let Some(abs) = self.markers.pop_front() {
-            if let Some(l) = self.line.as_mut().filter(|l| l.abs == abs) {
-                l.markers = l.markers.saturating_sub(1);
+        let Some(abs) = self.markers.pop_front() else {
+            return;
+        };
+        let Some(l) = self.line.as_mut().filter(|l| l.abs == abs) else {
+            return;
+        };
+        l.markers = l.markers.saturating_sub(1);
+        if l.markers == 0 {
+            l.row_since_report = true;
+        }
+        let row = l.row;
+        if let Some(again) = self.answered_again.take() {
+            // No request for the next line came first: the board took the second answer, so
+            // it had not taken the original row, and the carriage's passes knitted whatever
+            // its buffer held.
+            if let (false, Row::Pass(p)) = (again.flagged, again.original.row) {
+                self.flag_late(Late {
+                    pass: p,
+                    traversals: again.original.track.traversals().max(1),
+                    ours: false,
+                });
+            }
+            if row == Row::Move {
+                self.announce_move();
             }
         }
     }
 
-    /// The carriage made a whole pass and the board did not take the line out: it is still
-    /// waiting for that line. A pass is flagged late; a move or the last row is sent again.
-    async fn line_not_taken(&mut self, link: &mut Link) -> Step<()> {
-        let Some(l) = self.line.take() else {
-            return Ok(());
-        };
-        self.pre = Track::default();
-        self.pending = Some(l.abs);
-        if let Row::Pass(p) = l.row {
-            self.flag_late(Late {
-                pass: p,
-                traversals: l.track.exits.max(1),
-                ours: false,
-            });
-        }
-        self.save_cursor(false)?;
-        self.serve_pending(link).await
+    /// An exit report after the row was on the board, with no line request after it.
+    fn exit_unexplained(&self) -> bool {
+        self.line.is_some_and(|l| {
+            l.row != Row::Last && l.track.exit_unanswered && l.track.exit_after_row
+        })
+    }
+
+    /// Is an identical copy of the line out due when the re-send timer fires? Before the
+    /// carriage entered (a lost copy), and when it left before the row reached the board and
+    /// waits outside with nothing asked for since (the copy may have been lost too). A copy
+    /// of the line last requested never harms: a board that has it copies the same row again.
+    fn resend_due(&self) -> bool {
+        self.line.is_some_and(|l| {
+            l.track.entries == 0
+                || (l.markers == 0
+                    && !l.track.inside
+                    && l.track.exits > 0
+                    && !l.track.exit_after_row
+                    && l.row != Row::Last)
+        })
     }
 
     /// The final blank pass is done when the board's reports show it (or left knit).
@@ -1318,9 +1470,8 @@ impl Session {
             let waiting_answer = self.late.is_some() || self.paused;
             let mut deadline: Option<Instant> = None;
             let mut at = |t: Instant| deadline = Some(deadline.map_or(t, |d: Instant| d.min(t)));
-            match &self.line {
-                Some(l) if (l.track.entries == 0 || l.probed) && !waiting_answer => at(resend_at),
-                _ => {}
+            if (self.resend_due() || self.exit_unexplained()) && !waiting_answer {
+                at(resend_at);
             }
             if self.line.is_some() && !waiting_answer && !self.final_wait {
                 at(self.last_motion + self.t.stall);
@@ -1344,14 +1495,14 @@ impl Session {
                             self.on_new_request(link, abs).await?;
                         }
                         Request::Repeat { abs } => match self.line {
-                            // The answer to a probe, or the carriage went in without the row:
-                            // the board still waits for this line.
-                            Some(l) if l.abs == abs && (l.probed || l.track.entries > 0) => {
-                                self.line_not_taken(link).await?;
+                            // The board asks again before the carriage went in (it got a
+                            // copy with a wrong number, or the request was doubled): a copy
+                            // of the line it asks for. After the carriage went in, a repeat
+                            // is a stale duplicate: the exit reports tell what happened.
+                            Some(l) if l.abs == abs && l.track.entries == 0 => {
+                                self.send_copy(link).await?
                             }
-                            // The device got a copy with a wrong number: it wants this one.
-                            Some(l) if l.abs == abs => self.send_copy(link).await?,
-                            _ => {}
+                            _ => tracing::debug!(line, "repeated line request ignored"),
                         },
                         Request::OutOfSequence { got, expected } => {
                             bad_requests += 1;
@@ -1375,20 +1526,22 @@ impl Session {
                     }
                 }
                 Input::Device(DeviceMessage::IndState(s)) => {
-                    // The firmware requests the next line right after the report that shows
-                    // the carriage past the margin; another report first means it did not:
-                    // the row was never taken (as does a second traversal).
-                    let not_taken = self
-                        .line
-                        .is_some_and(|l| l.row != Row::Last && l.track.exit_unanswered);
+                    // The firmware requests the next line in the loop pass of the report that
+                    // shows the carriage past the margin; another report first means it did
+                    // not.
+                    let unexplained = self.exit_unexplained();
                     self.on_report(&s);
                     if self.final_wait && self.final_pass_done(&s) {
                         return self.finish("the board ended the job").await;
                     }
-                    let unsure = not_taken || self.line.is_some_and(|l| l.track.entries >= 2);
-                    if unsure && self.line.is_some_and(|l| !l.probed) {
-                        self.send_probe(link).await?;
-                        resend_at = Instant::now() + self.t.line_resend;
+                    if unexplained && !waiting_answer {
+                        self.answer_again(link).await?;
+                        resend_gap = self.t.line_resend;
+                        resend_at = Instant::now() + resend_gap;
+                    } else if self.exit_unexplained() {
+                        // The carriage may stop right there: decide on the timer.
+                        resend_gap = self.t.line_resend;
+                        resend_at = Instant::now() + resend_gap;
                     }
                 }
                 Input::Device(DeviceMessage::CnfInfo { .. }) => self.on_marker(),
@@ -1434,20 +1587,17 @@ impl Session {
                         );
                         return Err(self.stop_safely(link, reason).await);
                     }
-                    if now >= resend_at {
+                    if now >= resend_at && !waiting_answer {
                         // Drain and judge everything readable before any re-send.
                         link.drain().map_err(Stop::Lost)?;
                         if link.has_queued() {
                             // Judge those first; the timer fires again right after.
                             resend_at = now;
                         } else {
-                            let due =
-                                self.line.is_some_and(|l| l.track.entries == 0) && !waiting_answer;
-                            if due {
+                            if self.exit_unexplained() {
+                                self.answer_again(link).await?;
+                            } else if self.resend_due() {
                                 self.send_copy(link).await?;
-                            } else if self.line.is_some_and(|l| l.probed) {
-                                // The probe (or its answer) got lost.
-                                self.send_probe(link).await?;
                             }
                             resend_gap = (resend_gap * 2).min(self.t.line_resend_max);
                             resend_at = now + resend_gap;
