@@ -60,7 +60,10 @@ pub fn run(args: Args) -> miette::Result<()> {
             .map(|s| s.code)
             .ok_or_else(|| {
                 miette::miette!(
-                    help = "use kh868, kh910, kh930, kh940, kh950i, kh965i, kh270 or a code 0–2",
+                    help = format!(
+                        "use {} or a code 0–2",
+                        MachineSpec::machine_names().join(", ")
+                    ),
                     "unknown machine `{}`",
                     args.machine
                 )

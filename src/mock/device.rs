@@ -107,6 +107,10 @@ pub struct DeviceStats {
     pub lines_accepted: u64,
     /// cnfInit answers with `EF` (wrong machine state).
     pub init_refused_state: u64,
+    /// reqInit frames accepted (cnfInit ok).
+    pub inits_accepted: u64,
+    /// cnfStart answers with `EF` (reqStart while the board was not ready).
+    pub start_refused_state: u64,
     /// Jobs that ended with lastLine and went back to init.
     pub jobs_finished: u64,
     /// Resets by a DTR pulse.
@@ -611,6 +615,13 @@ impl Device {
                     self.fw_carriage = carriage::NONE;
                     self.hall_active = None;
                     self.set_state_later(FirmwareState::Init, now);
+                    let n = self.stats.inits_accepted;
+                    self.stats.inits_accepted += 1;
+                    if let Some(FaultKind::SlowInit { ms }) =
+                        self.take_fault(n, |k| matches!(k, FaultKind::SlowInit { .. }))
+                    {
+                        self.out.push(Output::HoldOutput { ms });
+                    }
                     self.send(DeviceMessage::CnfInit { err: err::OK });
                 }
             }
@@ -621,6 +632,7 @@ impl Device {
             } => {
                 self.line_buf.iter_mut().for_each(|b| *b = 0);
                 if self.state != FirmwareState::Ready {
+                    self.stats.start_refused_state += 1;
                     self.send(DeviceMessage::CnfStart {
                         err: err::WRONG_MACHINE_STATE,
                     });

@@ -33,6 +33,10 @@ pub enum FaultKind {
     /// The operator waits at most `ms` for the beep before this line's pass (0: not at all),
     /// then enters the needles with whatever the board holds.
     Impatient { ms: u64 },
+    /// A busy host during init: every device frame from the cnfInit on is held back `ms`.
+    /// Here `line` counts accepted reqInit frames since the mock started (0: the first), not
+    /// line requests.
+    SlowInit { ms: u64 },
 }
 
 /// One planned fault.
@@ -64,7 +68,8 @@ impl FaultPlan {
 #[error("bad fault `{spec}`: {reason}")]
 #[diagnostic(help(
     "write kind@line or kind@line:millis; kinds: drop-frame, corrupt-crc, delay-req:MS, \
-     swallow-req, dup-req, out-of-sequence, unplug:MS, jam, slow-host:MS, impatient:MS"
+     swallow-req, dup-req, out-of-sequence, unplug:MS, jam, slow-host:MS, impatient:MS, \
+     slow-init:MS (line = the n-th accepted reqInit)"
 ))]
 pub struct FaultParseError {
     pub spec: String,
@@ -110,6 +115,9 @@ impl FromStr for Fault {
             "slow-host" => FaultKind::SlowHost {
                 ms: ms.unwrap_or(370),
             },
+            "slow-init" => FaultKind::SlowInit {
+                ms: ms.unwrap_or(300),
+            },
             _ => return Err(fail("unknown kind")),
         };
         Ok(Fault { kind, line })
@@ -130,6 +138,7 @@ impl fmt::Display for Fault {
             FaultKind::Jam => write!(f, "jam@{line}"),
             FaultKind::SlowHost { ms } => write!(f, "slow-host@{line}:{ms}"),
             FaultKind::Impatient { ms } => write!(f, "impatient@{line}:{ms}"),
+            FaultKind::SlowInit { ms } => write!(f, "slow-init@{line}:{ms}"),
         }
     }
 }
@@ -151,6 +160,7 @@ mod tests {
             "jam@12",
             "slow-host@8:370",
             "impatient@5:100",
+            "slow-init@0:300",
         ] {
             let f: Fault = spec.parse().unwrap();
             assert_eq!(f.to_string(), spec);

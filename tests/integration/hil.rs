@@ -279,6 +279,37 @@ knitd_test!(hil_full_job_longer_than_256_lines, |dir| {
     assert_eq!(cursor.pass, 300);
 });
 
+// A host too busy to read the cnfInit within its retry interval: meanwhile the board went
+// ready. Sending quit and reqInit again would put it back into init, and the first round's
+// cnfInit ok and ready report would then send reqStart to a board in init (`EF`, seen as a
+// flaky StartRefused 239 under load). The driver repeats only its reqInfo until the marker
+// after its reqInit comes back.
+knitd_test!(
+    hil_a_slow_init_answer_is_not_retried_into_a_second_init,
+    |dir| {
+        let m = mock(
+            dir,
+            FaultPlan::none().with(FaultKind::SlowInit { ms: 400 }, 0),
+        );
+        let j = job(dir, 20, false);
+        let expected = j.stream.passes.clone();
+        let run = knit(&m.port(), j, no_script);
+        assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished);
+        assert_board_finished(&m, 1);
+        let status = m.stop();
+        assert_eq!(
+            status.stats.faults_fired,
+            vec!["slow-init@0:400".to_string()]
+        );
+        assert_eq!(status.stats.inits_accepted, 1, "one reqInit round, not two");
+        assert_eq!(
+            status.stats.start_refused_state, 0,
+            "reqStart only on a ready board"
+        );
+        assert_knitted(&status.passes, &expected, "slow init");
+    }
+);
+
 /// A job with one fault completes with every pass knitted right exactly once.
 fn survives(dir: &Path, kind: FaultKind, line: u64) -> MockStatus {
     let m = mock(dir, FaultPlan::none().with(kind, line));

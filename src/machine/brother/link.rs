@@ -44,6 +44,11 @@ pub struct Link {
     /// Reused buffers: a line is framed without allocating.
     payload_buf: Vec<u8>,
     frame_buf: Vec<u8>,
+    /// reqInfo frames sent and cnfInfo answers taken (by [`Link::pop`] / [`Link::recv`]) since
+    /// the input was last discarded: the firmware answers every reqInfo in order, so the
+    /// k-th cnfInfo taken answers the k-th reqInfo or a later one (when an answer was lost).
+    infos_sent: u64,
+    infos_taken: u64,
 }
 
 impl std::fmt::Debug for Link {
@@ -93,6 +98,8 @@ impl Link {
             check_interval,
             payload_buf: Vec::with_capacity(64),
             frame_buf: Vec::with_capacity(128),
+            infos_sent: 0,
+            infos_taken: 0,
         })
     }
 
@@ -127,6 +134,27 @@ impl Link {
         let _ = self.port.clear(tokio_serial::ClearBuffer::Input);
         self.queue.clear();
         self.slip = SlipDecoder::new(HOST_MAX_ENCODED_FRAME);
+        self.infos_sent = 0;
+        self.infos_taken = 0;
+    }
+
+    /// reqInfo frames sent since the input was last discarded.
+    pub fn infos_sent(&self) -> u64 {
+        self.infos_sent
+    }
+
+    /// cnfInfo answers taken since the input was last discarded. When this exceeds the
+    /// [`Link::infos_sent`] read right before a reqInfo, the board has processed everything
+    /// sent before that reqInfo (a lost answer only makes this later, never earlier).
+    pub fn infos_taken(&self) -> u64 {
+        self.infos_taken
+    }
+
+    fn take(&mut self, msg: Option<DeviceMessage>) -> Option<DeviceMessage> {
+        if let Some(DeviceMessage::CnfInfo { .. }) = msg {
+            self.infos_taken += 1;
+        }
+        msg
     }
 
     /// Sends cnfLine without allocating (the hot path); with `then_info`, a reqInfo follows in
@@ -148,6 +176,7 @@ impl Link {
         slip::encode_into(&self.payload_buf, &mut self.frame_buf);
         if then_info {
             slip::encode_into(&[id::REQ_INFO], &mut self.frame_buf);
+            self.infos_sent += 1;
         }
         // The frame buffer is moved out for the write and back after, to keep it.
         let frame = std::mem::take(&mut self.frame_buf);
@@ -190,11 +219,16 @@ impl Link {
 
     /// The next message already decoded, if any.
     pub fn pop(&mut self) -> Option<DeviceMessage> {
-        self.queue.pop_front()
+        let msg = self.queue.pop_front();
+        self.take(msg)
     }
 
     pub async fn send(&mut self, msg: &HostMessage) -> Result<(), LinkLost> {
-        self.send_raw(&msg.frame()).await
+        self.send_raw(&msg.frame()).await?;
+        if *msg == HostMessage::ReqInfo {
+            self.infos_sent += 1;
+        }
+        Ok(())
     }
 
     pub async fn send_raw(&mut self, frame: &[u8]) -> Result<(), LinkLost> {
@@ -224,7 +258,7 @@ impl Link {
     pub async fn recv(&mut self) -> Result<DeviceMessage, LinkLost> {
         let mut buf = [0u8; 512];
         loop {
-            if let Some(msg) = self.queue.pop_front() {
+            if let Some(msg) = self.pop() {
                 return Ok(msg);
             }
             tokio::select! {

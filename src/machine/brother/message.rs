@@ -18,6 +18,22 @@ pub fn crc8(bytes: &[u8]) -> u8 {
     CRC8.checksum(bytes)
 }
 
+/// Text a firmware sent (cnfInfo's version suffix) made safe to print in an event, a log line
+/// or an operator's terminal: every control character but the tab written as a `\u{..}`
+/// escape, so a board cannot move the cursor, recolour or clear the screen. (A local stand-in
+/// for `crate::text::printable` of the hardening work, which is not on main yet.)
+pub fn printable(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for c in text.chars() {
+        if c.is_control() && c != '\t' {
+            out.extend(c.escape_unicode());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
 /// A message from the host to the device.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum HostMessage {
@@ -337,6 +353,20 @@ impl DropCounts {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn firmware_text_is_printed_without_control_characters() {
+        // A suffix that would clear the operator's terminal and ring its bell.
+        let mut payload = vec![id::CNF_INFO, 255, 1, 2, 3];
+        payload.extend_from_slice(b"\x1b[2J\x07ok");
+        payload.push(0);
+        let Ok(DeviceMessage::CnfInfo { api, suffix, .. }) = DeviceMessage::decode(&payload) else {
+            panic!("cnfInfo decodes");
+        };
+        assert_eq!(api, 255);
+        assert_eq!(printable(&suffix), "\\u{1b}[2J\\u{7}ok");
+        assert_eq!(printable("-rc1\tx"), "-rc1\tx");
+    }
 
     #[test]
     fn crc_check_value() {

@@ -148,15 +148,23 @@ impl MachineSpec {
         }
     }
 
-    /// The spec for a machine profile name as written in a needle stream's header.
+    /// The spec for a machine profile name as written in a needle stream's header: the
+    /// profile's `ayab_machine_code` in the bundled `config/machines.toml` (the one table of
+    /// which machine speaks which code), case-insensitive. `None` for an unknown name or a
+    /// machine not driven over AYAB.
     pub fn from_machine_name(name: &str) -> Option<MachineSpec> {
-        let code = match name.to_ascii_lowercase().as_str() {
-            "kh910" | "kh950i" => 0,
-            "kh868" | "kh900" | "kh930" | "kh940" | "kh965i" => 1,
-            "kh270" => 2,
-            _ => return None,
-        };
-        MachineSpec::from_code(code)
+        let profile = crate::machine::profile::builtin(&name.to_ascii_lowercase()).ok()?;
+        MachineSpec::from_code(profile.ayab_machine_code?)
+    }
+
+    /// The names of the bundled profiles driven over AYAB (for help texts).
+    pub fn machine_names() -> Vec<String> {
+        crate::machine::profile::MachineCatalog::bundled()
+            .machines
+            .into_iter()
+            .filter(|m| m.profile.ayab_machine_code.is_some())
+            .map(|m| m.profile.name)
+            .collect()
     }
 }
 
@@ -172,6 +180,26 @@ mod tests {
         let kh270 = MachineSpec::from_machine_name("kh270").unwrap();
         assert_eq!((kh270.code, kh270.line_bytes()), (2, 14));
         assert!(MachineSpec::from_machine_name("svr093").is_none());
+        assert!(MachineSpec::from_machine_name("shima-svr093").is_none());
         assert!(MachineSpec::from_code(3).is_none());
+    }
+
+    #[test]
+    fn every_bundled_ayab_profile_agrees_with_its_code() {
+        let catalog = crate::machine::profile::MachineCatalog::bundled();
+        for m in &catalog.machines {
+            let Some(code) = m.profile.ayab_machine_code else {
+                continue;
+            };
+            let spec = MachineSpec::from_code(code)
+                .unwrap_or_else(|| panic!("{}: unknown AYAB code {code}", m.profile.name));
+            assert_eq!(
+                spec.needle_count, m.profile.needle_count,
+                "{}: needles of code {code}",
+                m.profile.name
+            );
+            assert_eq!(MachineSpec::from_machine_name(&m.profile.name), Some(spec));
+        }
+        assert!(MachineSpec::machine_names().contains(&"kh868".to_string()));
     }
 }

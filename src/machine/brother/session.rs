@@ -29,7 +29,7 @@ use super::cursor::{Cursor, CursorWriter};
 use super::error::DriverError;
 use super::lines::{LineTracker, Request};
 use super::link::{Link, LinkLost};
-use super::message::{DeviceMessage, HostMessage, IndState};
+use super::message::{printable, DeviceMessage, HostMessage, IndState};
 use super::plan::JobPlan;
 use super::protocol::{
     direction as protocol_direction, err, needle_under_selection, start_flags, FirmwareState,
@@ -269,6 +269,7 @@ pub async fn run_job(
         last_motion: Instant::now(),
         last_report: None,
         answered_again: None,
+        knitting_began: false,
     };
     let mut needs_confirm = resume > 0;
     let mut connected_before = false;
@@ -322,6 +323,9 @@ pub async fn run_job(
                 needs_confirm = s.resume_point() > 0;
             }
             Err(Stop::Lost(lost)) => {
+                // A link lost before the board knitted anything on it (say while the board
+                // reset after a power cycle) leaves nothing to confirm that was not already.
+                needs_confirm = needs_confirm || s.knitting_began || s.resume_point() > 0;
                 s.lose_line();
                 s.link_state(
                     LinkState::Disconnected,
@@ -332,7 +336,6 @@ pub async fn run_job(
                         lost.detail
                     ),
                 );
-                needs_confirm = true;
             }
         }
     }
@@ -382,8 +385,8 @@ pub(crate) struct Session {
     pending: Option<u64>,
     late: Option<Late>,
     /// Lines whose marker (cnfInfo answer to the reqInfo after a copy) has not come back
-    /// yet, oldest first.
-    markers: VecDeque<u64>,
+    /// yet, oldest first, each with the link's reqInfo count before its marker.
+    markers: VecDeque<(u64, u64)>,
     side: Option<Side>,
     paused: bool,
     /// The ready report (err 0 in init) came after the last cnfInit.
@@ -396,6 +399,8 @@ pub(crate) struct Session {
     last_report: Option<(u8, u8)>,
     /// A line answered again after an unexplained exit, until the board's reply.
     answered_again: Option<AnsweredAgain>,
+    /// The board accepted reqStart on the current link: it may have selected rows since.
+    knitting_began: bool,
 }
 
 impl Session {
@@ -684,6 +689,7 @@ impl Session {
         self.side = None;
         self.pre = Track::default();
         self.markers.clear();
+        self.knitting_began = false;
         self.reset_board(link).await?;
         self.handshake(link).await?;
         self.init(link).await?;
@@ -692,6 +698,7 @@ impl Session {
         }
         self.wait_for_carriage(link).await?;
         self.start(link).await?;
+        self.knitting_began = true;
         self.knit(link).await
     }
 
@@ -741,9 +748,18 @@ impl Session {
                                 api,
                             }));
                         }
+                        let suffix = printable(&suffix);
+                        let newer = if api > API_VERSION {
+                            format!(
+                                "; newer than the API {API_VERSION} this driver speaks (as the \
+                                 reference host, it goes on)"
+                            )
+                        } else {
+                            String::new()
+                        };
                         self.link_state(
                             LinkState::Connecting,
-                            format!("firmware {major}.{minor}.{patch}{suffix} (API {api})"),
+                            format!("firmware {major}.{minor}.{patch}{suffix} (API {api}{newer})"),
                         );
                         return Ok(());
                     }
@@ -770,6 +786,15 @@ impl Session {
 
     /// reqInit until cnfInit ok: `EF` means the board is not in wait-for-machine yet (quit is
     /// applied only after the firmware's current loop), so quit, let it settle, and retry.
+    ///
+    /// Each reqInit is followed by a reqInfo, and its answer is the cnfInit that comes before
+    /// the cnfInfo answering that reqInfo (the *marker*). Until the marker comes, only the
+    /// reqInfo is repeated, never quit and reqInit: a second round sent while the first one's
+    /// answer is still on its way (a slow or loaded host) would put a board that had already
+    /// gone ready back into init, and the first round's cnfInit ok and ready report would
+    /// then make the driver send reqStart to a board in init (`EF`). With one round in flight
+    /// at a time, every report after the marker describes the board as the last reqInit left
+    /// it.
     async fn request_init(&mut self, link: &mut Link, within: Duration) -> Step<Option<u8>> {
         let machine = self.plan.spec.code;
         let started = Instant::now();
@@ -786,23 +811,44 @@ impl Session {
             link.send(&HostMessage::ReqInit { machine })
                 .await
                 .map_err(Stop::Lost)?;
-            let retry = Instant::now() + self.t.handshake_retry;
+            let sent_before_marker = link.infos_sent();
+            link.send(&HostMessage::ReqInfo).await.map_err(Stop::Lost)?;
+            // Within one round every cnfInit answers this round's reqInit: the previous
+            // round ended with its own marker, which the firmware sent after its cnfInit.
+            let mut answer = None;
+            let mut retry = Instant::now() + self.t.handshake_retry;
             loop {
                 match self.next_input(link, Some(retry)).await? {
-                    Input::Device(DeviceMessage::CnfInit { err: err::OK }) => {
-                        // Only reports from now on say where the carriage is.
-                        self.carriage_seen = false;
-                        return Ok(Some(err::OK));
+                    Input::Device(DeviceMessage::CnfInit { err }) => answer = Some(err),
+                    Input::Device(DeviceMessage::CnfInfo { .. })
+                        if link.infos_taken() > sent_before_marker =>
+                    {
+                        match answer {
+                            Some(err::OK) => {
+                                // Only reports from now on say where the carriage is.
+                                self.carriage_seen = false;
+                                return Ok(Some(err::OK));
+                            }
+                            Some(err::WRONG_MACHINE_STATE) => {
+                                tracing::debug!("cnfInit EF: the board has not left its state yet");
+                                break;
+                            }
+                            Some(err) => return Ok(Some(err)),
+                            None => {
+                                tracing::debug!("reqInit not answered (lost?): sent again");
+                                break;
+                            }
+                        }
                     }
-                    Input::Device(DeviceMessage::CnfInit {
-                        err: err::WRONG_MACHINE_STATE,
-                    }) => {
-                        tracing::debug!("cnfInit EF: the board has not left its state yet");
-                        break;
-                    }
-                    Input::Device(DeviceMessage::CnfInit { err }) => return Ok(Some(err)),
                     Input::Command(cmd) => self.command_during_init(cmd).await?,
-                    Input::Timeout => break,
+                    Input::Timeout => {
+                        if started.elapsed() >= within {
+                            return Ok(None);
+                        }
+                        // No marker yet: ask again without touching the board's state.
+                        link.send(&HostMessage::ReqInfo).await.map_err(Stop::Lost)?;
+                        retry = Instant::now() + self.t.handshake_retry;
+                    }
                     Input::Device(_) | Input::Nothing => {}
                 }
             }
@@ -1030,10 +1076,11 @@ impl Session {
             Row::Move => (0, &self.plan.blank),
             Row::Last => (LINE_FLAG_LAST, &self.plan.blank),
         };
+        let sent_before = link.infos_sent();
         link.send_line(line, flags, data, true)
             .await
             .map_err(Stop::Lost)?;
-        self.markers.push_back(abs);
+        self.markers.push_back((abs, sent_before));
         Ok(())
     }
 
@@ -1376,11 +1423,21 @@ impl Session {
         }
     }
 
-    /// A marker: the board has processed everything sent before the reqInfo it answers.
-    fn on_marker(&mut self) {
-        let Some(abs) = self.markers.pop_front() else {
-            return;
-        };
+    /// A cnfInfo: the markers it proves (the board has processed everything sent before their
+    /// reqInfo). Counting answers, not popping one per cnfInfo, keeps a stale answer (to a
+    /// handshake or init reqInfo) from passing for a line's marker.
+    fn on_info(&mut self, infos_taken: u64) {
+        while let Some(&(abs, sent_before)) = self.markers.front() {
+            if sent_before >= infos_taken {
+                break;
+            }
+            self.markers.pop_front();
+            self.on_marker(abs);
+        }
+    }
+
+    /// The marker of a copy of line `abs`: the board has taken (or refused) that copy.
+    fn on_marker(&mut self, abs: u64) {
         let Some(l) = self.line.as_mut().filter(|l| l.abs == abs) else {
             return;
         };
@@ -1544,7 +1601,7 @@ impl Session {
                         resend_at = Instant::now() + resend_gap;
                     }
                 }
-                Input::Device(DeviceMessage::CnfInfo { .. }) => self.on_marker(),
+                Input::Device(DeviceMessage::CnfInfo { .. }) => self.on_info(link.infos_taken()),
                 Input::Device(_) | Input::Nothing => {}
                 Input::Command(cmd) => {
                     if let Some(outcome) = self.knit_command(link, cmd).await? {
