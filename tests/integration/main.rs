@@ -6,6 +6,7 @@ mod util;
 mod console;
 mod daemon;
 mod design;
+mod elastic;
 mod field;
 mod hil;
 mod machine;
