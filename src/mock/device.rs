@@ -1005,10 +1005,8 @@ impl Device {
             }
         }
         if let Some(t) = self.traversal.as_mut() {
-            if inside && t.dir == self.dir {
-                if self.solenoids[n.rem_euclid(16) as usize] {
-                    t.selected.push(n as u16);
-                }
+            if inside && t.dir == self.dir && self.solenoids[n.rem_euclid(16) as usize] {
+                t.selected.push(n as u16);
             }
             if self.operator == Operator::PushOut {
                 t.interrupted = true;

@@ -933,6 +933,7 @@ knitd_test!(hil_golden_transcript_still_replays, |dir| {
     let report = replay.join();
     assert_eq!(run.outcome.unwrap(), KnitOutcome::Finished, "{report:?}");
     let report = report.unwrap();
-    // reqInfo, quit, reqInit, reqStart, 5 × (cnfLine + reqInfo marker), lastLine + marker.
-    assert_eq!(report.host_frames_matched, 16, "{report:?}");
+    // reqInfo, quit, reqInit + reqInfo marker, reqStart, 5 × (cnfLine + reqInfo marker),
+    // lastLine + marker.
+    assert_eq!(report.host_frames_matched, 17, "{report:?}");
 });

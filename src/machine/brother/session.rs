@@ -10,7 +10,7 @@
 //! Lateness is judged from the order of the device's own messages, never from when the bytes
 //! happen to be read: every cnfLine is followed by a reqInfo, whose cnfInfo (the *marker*) the
 //! firmware emits right after it has taken the line. A report that shows the carriage inside
-//! the working needles and comes before the marker of the last copy sent was made before the
+//! the working needles and comes before the marker of any copy sent was made before the
 //! row reached the board; a second traversal before the next request means the row never got
 //! there. Such a pass is flagged, the cursor stays on it and the operator is asked
 //! ([`Question::LatePass`]). Recovery keeps the plan's pass directions: a pass is only ever
@@ -171,8 +171,8 @@ struct Track {
     inside: bool,
     entries: u32,
     exits: u32,
-    /// It entered the needles before the row was on the board (no copy sent yet, or the
-    /// marker of the last copy not yet reported).
+    /// It entered the needles before the row was on the board (no copy sent yet, or no
+    /// copy's marker reported yet).
     entered_early: bool,
     /// The last report showed it leaving the needles (the firmware's request for the next
     /// line comes in the same loop pass as that report: the next message must be it).
@@ -1375,9 +1375,13 @@ impl Session {
             tracing::warn!(err = s.err, state = s.fsm_state, "device reports an error");
         }
         self.update_side(s);
+        // The row is on the board once the marker of any copy came back. A later copy still
+        // in flight (a re-send racing the carriage's start, a doubled request) changes
+        // nothing then: it carries the same row, and a copy the board did not take shows as
+        // a pass without a line request after it (`exit_unexplained`).
         let (row_pending, row_since_report) = match self.line.as_mut() {
             Some(l) => (
-                l.copies == 0 || l.markers > 0,
+                l.copies == 0 || l.markers == l.copies,
                 std::mem::take(&mut l.row_since_report),
             ),
             None => (true, false),
@@ -1442,7 +1446,8 @@ impl Session {
             return;
         };
         l.markers = l.markers.saturating_sub(1);
-        if l.markers == 0 {
+        if l.copies - l.markers == 1 {
+            // The first copy's marker: the row is on the board from here.
             l.row_since_report = true;
         }
         let row = l.row;
