@@ -7,8 +7,9 @@ use nalgebra::Vector3;
 use super::error::DesignError;
 use super::garment::invalid;
 use super::material::MaterialSpec;
+use super::CompensateOptions;
+use super::FieldSource;
 use super::{KnittingSettings, MachineSettings};
-use crate::field::FieldSource;
 use crate::mesh::TriMesh;
 
 /// Finer than any knitting machine's stitch.
@@ -140,6 +141,15 @@ pub(super) fn material(
         let help = e.help().map(|h| h.to_string()).unwrap_or_default();
         invalid(path, "material", &e.to_string(), &help)
     })
+}
+
+/// `[compensation]`: the limits live with the solver (`CompensateOptions::validate`).
+pub(super) fn compensation(path: &Path, options: &CompensateOptions) -> Result<(), DesignError> {
+    let help =
+        "remove the key to use its default, which suits garments of every size (docs/patterns.md)";
+    options
+        .validate()
+        .map_err(|e| invalid(path, &format!("compensation.{}", e.key), &e.problem, help))
 }
 
 pub(super) fn targets(path: &Path, machine: &MachineSettings) -> Result<(), DesignError> {
