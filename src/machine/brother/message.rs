@@ -18,22 +18,6 @@ pub fn crc8(bytes: &[u8]) -> u8 {
     CRC8.checksum(bytes)
 }
 
-/// Text a firmware sent (cnfInfo's version suffix) made safe to print in an event, a log line
-/// or an operator's terminal: every control character but the tab written as a `\u{..}`
-/// escape, so a board cannot move the cursor, recolour or clear the screen. (A local stand-in
-/// for `crate::text::printable` of the hardening work, which is not on main yet.)
-pub fn printable(text: &str) -> String {
-    let mut out = String::with_capacity(text.len());
-    for c in text.chars() {
-        if c.is_control() && c != '\t' {
-            out.extend(c.escape_unicode());
-        } else {
-            out.push(c);
-        }
-    }
-    out
-}
-
 /// A message from the host to the device.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum HostMessage {
@@ -364,8 +348,8 @@ mod tests {
             panic!("cnfInfo decodes");
         };
         assert_eq!(api, 255);
-        assert_eq!(printable(&suffix), "\\u{1b}[2J\\u{7}ok");
-        assert_eq!(printable("-rc1\tx"), "-rc1\tx");
+        // What the session prints of it.
+        assert_eq!(crate::text::printable(&suffix), "\\u{1b}[2J\\u{7}ok");
     }
 
     #[test]

@@ -29,7 +29,7 @@ use super::cursor::{Cursor, CursorWriter};
 use super::error::DriverError;
 use super::lines::{LineTracker, Request};
 use super::link::{Link, LinkLost};
-use super::message::{printable, DeviceMessage, HostMessage, IndState};
+use super::message::{DeviceMessage, HostMessage, IndState};
 use super::plan::JobPlan;
 use super::protocol::{
     direction as protocol_direction, err, needle_under_selection, start_flags, FirmwareState,
@@ -38,6 +38,7 @@ use super::protocol::{
 use crate::knitmap::Direction;
 use crate::machine::control::{KnitEvent, LinkState, OperatorCommand, Question};
 use crate::machine::stream::NeedleStream;
+use crate::text::printable;
 
 /// Every timeout and retry interval of the session. `Default` holds the values for a real
 /// machine; tests shorten them.
