@@ -30,7 +30,7 @@ pub struct Args {
     pub machine: String,
     /// Inject a fault (repeatable): drop-frame@L, corrupt-crc@L, delay-req@L:MS, swallow-req@L,
     /// dup-req@L, out-of-sequence@L, unplug@L:MS, jam@L, slow-host@L:MS, impatient@L:MS (L = line
-    /// from 0).
+    /// from 0); slow-init@N:MS (N = the N-th accepted reqInit from 0).
     #[arg(long = "fault")]
     pub faults: Vec<Fault>,
     /// A position report every N encoder steps (1: every step, as the firmware does).
