@@ -509,6 +509,10 @@ async fn run(
         }
         outbox.push(&frames);
         outbox.release_due(tokio::time::Instant::now());
+        // The status first: a host that reads these bytes and then asks the mock (a test
+        // checking that the board ended the job when the driver returned) sees the state the
+        // bytes came from, not the one before.
+        publish(&status, &device, &error);
         if host_absent_until.is_none() {
             outbox.flush(&pty);
         }
@@ -524,19 +528,24 @@ async fn run(
             outbox.clear();
             dtr_was_low = false;
         }
-        let mut s = lock(&status);
-        s.state = device.state;
-        s.stats = device.stats.clone();
-        s.jammed = device.is_jammed();
-        s.booting = device.is_booting();
-        if error.is_some() {
-            s.error = error.clone();
-        }
+        publish(&status, &device, &error);
     }
     if let Err(e) = transcript.finish() {
         lock(&status).error = Some(format!("transcript: {e}"));
     }
     lock(&status).stopped = true;
+}
+
+/// Copies the device's state into the status a test or the CLI reads.
+fn publish(status: &Mutex<MockStatus>, device: &Device, error: &Option<String>) {
+    let mut s = lock(status);
+    s.state = device.state;
+    s.stats = device.stats.clone();
+    s.jammed = device.is_jammed();
+    s.booting = device.is_booting();
+    if error.is_some() {
+        s.error = error.clone();
+    }
 }
 
 /// The board is unpowered and its pty gone for `off`, then it comes back and boots.

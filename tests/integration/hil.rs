@@ -629,12 +629,16 @@ knitd_test!(
         assert!(run.events.contains(&KnitEvent::Cancelled { pass }));
         assert_eq!(Cursor::load(&cursor_path).unwrap().unwrap().pass, pass);
         // quit + reInit accepted: the machine stops selecting and is initialised, not left in
-        // wait-for-machine by an ignored EF.
-        let s = m.status();
+        // wait-for-machine by an ignored EF. The firmware answers cnfInit ok at once and enters
+        // init after its loop pass, so the state is waited for (a board left in
+        // wait-for-machine never gets there).
         assert!(
-            matches!(s.state, FirmwareState::Init | FirmwareState::Ready),
+            m.wait_until(Duration::from_secs(10), |s| matches!(
+                s.state,
+                FirmwareState::Init | FirmwareState::Ready
+            )),
             "state after cancel: {:?}",
-            s.state
+            m.status().state
         );
         // Re-run on the same board: it resumes at the cursor, needle-exact.
         let before = m.status().passes.len();
