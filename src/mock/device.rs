@@ -1031,11 +1031,13 @@ impl Device {
                 }
             }
         }
+        // Working needles at the edge of the bed (0 or 199): the carriage stops at the end of
+        // the bed, past the firmware's end-of-line margin but short of the overshoot.
         let margin = i32::from(self.spec.end_of_line_margin) + TURN_OVERSHOOT;
         let past = if self.dir > 0 {
-            n > hi + margin
+            n > hi + margin || self.phys >= BED_END
         } else {
-            n < lo - margin
+            n < lo - margin || self.phys <= 0
         };
         if past {
             if let Some(t) = self.traversal.take() {
@@ -1271,6 +1273,30 @@ mod tests {
             "no re-request without a request out"
         );
         assert_eq!(dev.line_buf[0], 0xFF, "copied all the same");
+    }
+
+    #[test]
+    fn the_whole_bed_is_knitted_both_ways() {
+        // Needle 199 moving right is position 241; the margin ends at 253, two steps short of
+        // the bed's end: the operator turns there.
+        let mut dev = Device::new(spec(), opts(), &FaultPlan::none());
+        dev.on_payload(0, &HostMessage::ReqInit { machine: 1 }.payload());
+        drive(&mut dev, 0, 40 * MS, false, 255);
+        dev.on_payload(
+            40 * MS,
+            &HostMessage::ReqStart {
+                start_needle: 0,
+                stop_needle: 199,
+                flags: 1,
+            }
+            .payload(),
+        );
+        let out = drive(&mut dev, 40 * MS, 400 * MS, true, 6);
+        let p = passes(&out);
+        assert_eq!(p.len(), 7, "6 rows and the blank end pass: {p:?}");
+        let dirs: Vec<&str> = p.iter().map(|r| r.direction.as_str()).collect();
+        assert_eq!(dirs, ["+", "-", "+", "-", "+", "-", "+"]);
+        assert_eq!(dev.stats.jobs_finished, 1);
     }
 
     #[test]
