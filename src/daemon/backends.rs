@@ -116,6 +116,8 @@ impl Planner for PipelinePlanner {
                 outputs: summary.outputs,
                 dat: summary.dat,
             }),
+            // The inverse design stopped between two simulation steps (Progress::cancelled).
+            Err(e) if e.is_cancelled() => Err(PlanFailure::cancelled()),
             Err(e) => Err(PlanFailure::from_diagnostic(&e)),
         }
     }
