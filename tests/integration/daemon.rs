@@ -214,6 +214,8 @@ pub(crate) mod inproc {
             profile: "kh868".into(),
             port: "mock".into(),
             mock_speed: 150.0,
+            reset: Default::default(),
+            boot_ms: 2000,
         });
         c
     }
