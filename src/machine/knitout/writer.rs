@@ -36,7 +36,7 @@
 
 use super::validate::parked_slot;
 use super::{KnitoutError, KnitoutProgram, Line, Needle, NeedleOpKind, YarnOp};
-use crate::knitmap::{Direction, KnittingMap, Yarn};
+use crate::knitmap::{CourseRun, Direction, KnittingMap, Yarn};
 use crate::machine::profile::{MachineProfile, VBedSettings, MIN_LOOPS_BEFORE_RELEASE};
 use crate::machine::stream::{course_yarns, long_float};
 
@@ -61,7 +61,7 @@ pub fn from_map(
     vbed: &VBedSettings,
 ) -> Result<KnitoutProgram, KnitoutError> {
     let mut yarns = course_yarns(map)?;
-    let absorbed = absorb_unholdable_pieces(map, &mut yarns);
+    let mut notes = absorb_unholdable_pieces(map, &mut yarns);
     // Free needles 0 and 1 on the left, one on the right.
     if map.wales + FIRST_WALE_NEEDLE as u32 + 1 > u32::from(profile.needle_count) {
         return Err(KnitoutError::MapTooWide {
@@ -70,6 +70,37 @@ pub fn from_map(
             bed_needles: profile.needle_count,
         });
     }
+    // A yarn that came in for a short run of its region and must let go of the hook before it
+    // has knitted enough loops to hold (another yarn of the run needs the hook, or reaches
+    // it) is knitted with the run's other yarn, and the program written again. Each round
+    // takes one yarn out of one run, so this ends.
+    loop {
+        let (result, short) = write(map, profile, vbed, &yarns, &notes);
+        match (result, short) {
+            (Ok(program), _) => return Ok(program),
+            (Err(e), Some((carrier, since))) => {
+                let yarn = [Yarn::Firm, Yarn::Soft]
+                    .into_iter()
+                    .find(|&y| vbed.carrier(y) == carrier);
+                match yarn.and_then(|y| absorb_run_yarn(map, &mut yarns, since, y)) {
+                    Some(note) => notes.push(note),
+                    None => return Err(e),
+                }
+            }
+            (Err(e), None) => return Err(e),
+        }
+    }
+}
+
+/// One attempt at the program with the yarns `yarns` per course; on a yarn piece too short
+/// for its hook to let go of, also the carrier and the map course where it came in.
+fn write(
+    map: &KnittingMap,
+    profile: &MachineProfile,
+    vbed: &VBedSettings,
+    yarns: &[Vec<Yarn>],
+    notes: &[String],
+) -> (Result<KnitoutProgram, KnitoutError>, Option<(u8, u32)>) {
     let mut w = Writer {
         lines: Vec::new(),
         vbed,
@@ -83,123 +114,142 @@ pub fn from_map(
         position: Default::default(),
         parked: Default::default(),
         course: None,
+        hooked_since: None,
+        short_piece: None,
         region: map.course_order[0].yarn_region,
         loop_region: vec![None; map.wales as usize + FIRST_WALE_NEEDLE as usize + 1],
         max_float: profile.max_float,
         max_needle: i32::from(profile.needle_count) - 1,
     };
-    w.headers();
-    for note in absorbed {
-        w.comment(note);
-    }
-    let first = map.course_order[0];
-    let section: Vec<i32> = (first.first_wale..=first.last_wale)
-        .map(wale_needle)
-        .collect();
-    w.start(&section, &first_passes(map, &yarns, vbed))?;
-    let mut region = first.yarn_region;
-    for run in &map.course_order {
-        if run.yarn_region != region {
+    let result = w.program(map, profile, yarns, notes);
+    let short = w.short_piece;
+    (result.map(|()| KnitoutProgram { lines: w.lines }), short)
+}
+
+impl Writer<'_> {
+    /// Writes the whole program into `self.lines`.
+    fn program(
+        &mut self,
+        map: &KnittingMap,
+        profile: &MachineProfile,
+        yarns: &[Vec<Yarn>],
+        notes: &[String],
+    ) -> Result<(), KnitoutError> {
+        let w = self;
+        let vbed = w.vbed;
+        w.headers();
+        for note in notes {
+            w.comment(note.clone());
+        }
+        let first = map.course_order[0];
+        let section: Vec<i32> = (first.first_wale..=first.last_wale)
+            .map(wale_needle)
+            .collect();
+        w.start(&section, &first_passes(map, yarns, vbed))?;
+        let mut region = first.yarn_region;
+        for run in &map.course_order {
+            if run.yarn_region != region {
+                w.comment(format!(
+                    " yarn region {}: the yarns of region {region} leave",
+                    run.yarn_region
+                ));
+                w.take_out_all()?;
+                region = run.yarn_region;
+                w.region = region;
+            }
+            let course_yarns = &yarns[run.course as usize];
+            if let Some(f) = long_float(course_yarns, profile.max_float) {
+                return Err(KnitoutError::FloatTooLong {
+                    machine: profile.name.clone(),
+                    course: run.course,
+                    carrier: vbed.carrier(f.yarn),
+                    yarn: f.yarn.name().to_string(),
+                    from_needle: wale_needle(run.first_wale) + f.start as i32,
+                    length: f.length,
+                    max: profile.max_float,
+                });
+            }
+            w.course = Some(run.course);
             w.comment(format!(
-                " yarn region {}: the yarns of region {region} leave",
+                " course {} ({} wales {}..={}, yarn region {})",
+                run.course,
+                run.direction.symbol(),
+                run.first_wale,
+                run.last_wale,
                 run.yarn_region
             ));
-            w.take_out_all()?;
-            region = run.yarn_region;
-            w.region = region;
-        }
-        let course_yarns = &yarns[run.course as usize];
-        if let Some(f) = long_float(course_yarns, profile.max_float) {
-            return Err(KnitoutError::FloatTooLong {
-                machine: profile.name.clone(),
-                course: run.course,
-                carrier: vbed.carrier(f.yarn),
-                yarn: f.yarn.name().to_string(),
-                from_needle: wale_needle(run.first_wale) + f.start as i32,
-                length: f.length,
-                max: profile.max_float,
-            });
-        }
-        w.course = Some(run.course);
-        w.comment(format!(
-            " course {} ({} wales {}..={}, yarn region {})",
-            run.course,
-            run.direction.symbol(),
-            run.first_wale,
-            run.last_wale,
-            run.yarn_region
-        ));
-        let (lo, hi) = (wale_needle(run.first_wale), wale_needle(run.last_wale));
-        // A short-row turn: the needle beyond the course's start holds a loop of this yarn
-        // region that the course does not knit. A tuck on it closes the hole the turn would
-        // leave between the held loop and the course's first stitch.
-        let beyond_start = match run.direction {
-            Direction::Right => lo - 1,
-            Direction::Left => hi + 1,
-        };
-        let turn_tuck = (vbed.tuck_at_turns
-            && w.loop_region.get(beyond_start as usize).copied().flatten()
-                == Some(run.yarn_region))
-        .then_some(beyond_start);
-        // Loops held outside the course: the fabric presser holds the work down.
-        let held = (0..w.live.len() as i32).any(|n| w.live[n as usize] && (n < lo || n > hi));
-        // Each yarn's pass over the course (see `CoursePass`).
-        let mut passes: Vec<CoursePass> = Vec::new();
-        for yarn in pass_order(course_yarns, |y| w.active.contains(&vbed.carrier(y))) {
-            let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
-                .zip(course_yarns)
-                .map(|(wale, &y)| (wale_needle(wale), y == yarn))
-                .collect();
-            if run.direction == Direction::Left {
-                own.reverse();
+            let (lo, hi) = (wale_needle(run.first_wale), wale_needle(run.last_wale));
+            // A short-row turn: the needle beyond the course's start holds a loop of this yarn
+            // region that the course does not knit. A tuck on it closes the hole the turn would
+            // leave between the held loop and the course's first stitch.
+            let beyond_start = match run.direction {
+                Direction::Right => lo - 1,
+                Direction::Left => hi + 1,
+            };
+            let turn_tuck = (vbed.tuck_at_turns
+                && w.loop_region.get(beyond_start as usize).copied().flatten()
+                    == Some(run.yarn_region))
+            .then_some(beyond_start);
+            // Loops held outside the course: the fabric presser holds the work down.
+            let held = (0..w.live.len() as i32).any(|n| w.live[n as usize] && (n < lo || n > hi));
+            // Each yarn's pass over the course (see `CoursePass`).
+            let mut passes: Vec<CoursePass> = Vec::new();
+            for yarn in pass_order(course_yarns, |y| w.active.contains(&vbed.carrier(y))) {
+                let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
+                    .zip(course_yarns)
+                    .map(|(wale, &y)| (wale_needle(wale), y == yarn))
+                    .collect();
+                if run.direction == Direction::Left {
+                    own.reverse();
+                }
+                let (Some(first), Some(last)) =
+                    (own.iter().position(|o| o.1), own.iter().rposition(|o| o.1))
+                else {
+                    continue;
+                };
+                let tuck = if first == 0 { turn_tuck } else { None };
+                passes.push(CoursePass {
+                    carrier: vbed.carrier(yarn),
+                    ops: own[first..=last].to_vec(),
+                    turn_tuck: tuck,
+                });
             }
-            let (Some(first), Some(last)) =
-                (own.iter().position(|o| o.1), own.iter().rposition(|o| o.1))
-            else {
-                continue;
-            };
-            let tuck = if first == 0 { turn_tuck } else { None };
-            passes.push(CoursePass {
-                carrier: vbed.carrier(yarn),
-                ops: own[first..=last].to_vec(),
-                turn_tuck: tuck,
-            });
-        }
-        // With both carriers in, take the order whose passes sweep over fewer parked carriers
-        // (each one is a kick); the order of the stitches of one needle does not change.
-        if passes.len() == 2 && passes.iter().all(|p| w.active.contains(&p.carrier)) {
-            let sweeps = |order: &[&CoursePass]| {
-                w.predicted_sweeps(
-                    run.direction,
-                    order
-                        .iter()
-                        .map(|p| (p.carrier, reach(&p.ops, p.turn_tuck))),
-                )
-            };
-            let (first, second) = (&passes[0], &passes[1]);
-            if sweeps(&[second, first]) < sweeps(&[first, second]) {
-                passes.swap(0, 1);
+            // With both carriers in, take the order whose passes sweep over fewer parked carriers
+            // (each one is a kick); the order of the stitches of one needle does not change.
+            if passes.len() == 2 && passes.iter().all(|p| w.active.contains(&p.carrier)) {
+                let sweeps = |order: &[&CoursePass]| {
+                    w.predicted_sweeps(
+                        run.direction,
+                        order
+                            .iter()
+                            .map(|p| (p.carrier, reach(&p.ops, p.turn_tuck))),
+                    )
+                };
+                let (first, second) = (&passes[0], &passes[1]);
+                if sweeps(&[second, first]) < sweeps(&[first, second]) {
+                    passes.swap(0, 1);
+                }
+            }
+            for p in passes {
+                w.carrier_pass(p.carrier, run.direction, &p.ops, p.turn_tuck, held)?;
             }
         }
-        for p in passes {
-            w.carrier_pass(p.carrier, run.direction, &p.ops, p.turn_tuck, held)?;
+        w.comment(" end: carriers out, waste rows, needles dropped".to_string());
+        w.take_out_all()?;
+        let live: Vec<i32> = (0..w.live.len() as i32)
+            .filter(|&n| w.live[n as usize])
+            .collect();
+        w.waste_rows(&live)?;
+        for n in live {
+            w.lines.push(Line::Needle {
+                kind: NeedleOpKind::Drop,
+                direction: None,
+                needle: Needle::front(n),
+                carriers: Vec::new(),
+            });
         }
+        Ok(())
     }
-    w.comment(" end: carriers out, waste rows, needles dropped".to_string());
-    w.take_out_all()?;
-    let live: Vec<i32> = (0..w.live.len() as i32)
-        .filter(|&n| w.live[n as usize])
-        .collect();
-    w.waste_rows(&live)?;
-    for n in live {
-        w.lines.push(Line::Needle {
-            kind: NeedleOpKind::Drop,
-            direction: None,
-            needle: Needle::front(n),
-            carriers: Vec::new(),
-        });
-    }
-    Ok(KnitoutProgram { lines: w.lines })
 }
 
 /// A yarn that knits fewer than [`MIN_LOOPS_BEFORE_RELEASE`] stitches between coming in and
@@ -210,43 +260,72 @@ pub fn from_map(
 /// piece, for the program's comments.
 fn absorb_unholdable_pieces(map: &KnittingMap, yarns: &mut [Vec<Yarn>]) -> Vec<String> {
     let mut notes = Vec::new();
-    for piece in map
-        .course_order
-        .chunk_by(|a, b| a.yarn_region == b.yarn_region)
-    {
-        let count = |yarns: &[Vec<Yarn>], yarn: Yarn| -> usize {
-            piece
-                .iter()
-                .map(|r| {
-                    yarns[r.course as usize]
-                        .iter()
-                        .filter(|&&y| y == yarn)
-                        .count()
-                })
-                .sum()
-        };
-        for (short, other) in [(Yarn::Soft, Yarn::Firm), (Yarn::Firm, Yarn::Soft)] {
-            let n = count(yarns, short);
-            if n == 0 || n >= MIN_LOOPS_BEFORE_RELEASE as usize || count(yarns, other) == 0 {
-                continue;
+    for piece in runs(map) {
+        for short in [Yarn::Soft, Yarn::Firm] {
+            if count_in_run(piece, yarns, short) < MIN_LOOPS_BEFORE_RELEASE as usize {
+                notes.extend(absorb(piece, yarns, short));
             }
-            for r in piece {
-                for y in &mut yarns[r.course as usize] {
-                    if *y == short {
-                        *y = other;
-                    }
-                }
-            }
-            notes.push(format!(
-                " knitd: yarn region {} from course {}: its {} yarn has {n} stitch(es), too few for the yarn-inserting hook to let go of; the {} yarn knits them",
-                piece[0].yarn_region,
-                piece[0].course,
-                short.name(),
-                other.name()
-            ));
         }
     }
     notes
+}
+
+/// The runs of courses of one yarn region in knitting order (a region that resumes after
+/// another is a new run: its yarns come in again).
+fn runs(map: &KnittingMap) -> impl Iterator<Item = &[CourseRun]> {
+    map.course_order
+        .chunk_by(|a, b| a.yarn_region == b.yarn_region)
+}
+
+/// Stitches of `yarn` in the courses of `run`.
+fn count_in_run(run: &[CourseRun], yarns: &[Vec<Yarn>], yarn: Yarn) -> usize {
+    run.iter()
+        .map(|r| {
+            yarns[r.course as usize]
+                .iter()
+                .filter(|&&y| y == yarn)
+                .count()
+        })
+        .sum()
+}
+
+/// Knits the stitches of yarn `short` in `run` with the run's other yarn; the note for the
+/// program's comments, or `None` when `short` has no stitches there or the other yarn none
+/// (then there is nothing to join it to).
+fn absorb(run: &[CourseRun], yarns: &mut [Vec<Yarn>], short: Yarn) -> Option<String> {
+    let other = match short {
+        Yarn::Firm => Yarn::Soft,
+        Yarn::Soft => Yarn::Firm,
+    };
+    let n = count_in_run(run, yarns, short);
+    if n == 0 || count_in_run(run, yarns, other) == 0 {
+        return None;
+    }
+    for r in run {
+        for y in &mut yarns[r.course as usize] {
+            if *y == short {
+                *y = other;
+            }
+        }
+    }
+    Some(format!(
+        " knitd: yarn region {} from course {}: its {} yarn has {n} stitch(es), too few for the yarn-inserting hook to let go of; the {} yarn knits them",
+        run[0].yarn_region,
+        run[0].course,
+        short.name(),
+        other.name()
+    ))
+}
+
+/// [`absorb`] for the run in which map course `course` is knitted.
+fn absorb_run_yarn(
+    map: &KnittingMap,
+    yarns: &mut [Vec<Yarn>],
+    course: u32,
+    short: Yarn,
+) -> Option<String> {
+    let run = runs(map).find(|run| run.iter().any(|r| r.course == course))?;
+    absorb(run, yarns, short)
 }
 
 /// The needles a pass acts on, in pass order, (first, last): its own stitches and the turn's
@@ -353,6 +432,11 @@ struct Writer<'a> {
     /// The map course being written or, at the end, the last one (for errors); `None` at the
     /// start.
     course: Option<u32>,
+    /// The map course in which the hooked carrier came in (`None`: at the start).
+    hooked_since: Option<u32>,
+    /// Set when the hook had to let go of a yarn too short to hold: its carrier and the map
+    /// course in which it came in.
+    short_piece: Option<(u8, u32)>,
 }
 
 impl Writer<'_> {
@@ -441,6 +525,7 @@ impl Writer<'_> {
         self.yarn(YarnOp::Inhook(c));
         self.active.push(c);
         self.hooked = Some(c);
+        self.hooked_since = self.course;
         self.hook_knits = 0;
         self.hook_slot = None;
         Ok(())
@@ -460,6 +545,7 @@ impl Writer<'_> {
     fn free_hook(&mut self, why: &str) -> Result<(), KnitoutError> {
         if let Some(carrier) = self.hooked {
             if self.hook_knits < MIN_LOOPS_BEFORE_RELEASE {
+                self.short_piece = self.hooked_since.map(|course| (carrier, course));
                 return Err(KnitoutError::YarnPieceTooShort {
                     carrier,
                     knits: self.hook_knits,
