@@ -21,7 +21,12 @@ fn main() -> miette::Result<()> {
         let point = compute_distance(&mesh, &FieldSource::Point(Vector3::new(radius, 0.0, 0.0)))?;
         let point_s = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let prepared = prepare_field(&mesh, &FieldSource::Boundary, 1.25)?;
+        let prepared = prepare_field(
+            &mesh,
+            &FieldSource::Boundary,
+            1.25,
+            &knitd::progress::NoProgress,
+        )?;
         let prepare_s = t.elapsed().as_secs_f64();
         println!(
             "{:>8} triangles: build {:.3} s, field (point source) {:.3} s ({:.2} M tri/s), \

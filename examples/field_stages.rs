@@ -33,7 +33,14 @@ fn main() -> miette::Result<()> {
     let layouts = Layouts::new(&mesh, &adjacency);
     let layouts_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let result = propagate(&mesh, &adjacency, &fans, &layouts, &source);
+    let result = propagate(
+        &mesh,
+        &adjacency,
+        &fans,
+        &layouts,
+        &source,
+        &knitd::progress::NoProgress,
+    );
     let propagate_s = t.elapsed().as_secs_f64();
     println!(
         "{} triangles: adjacency {adjacency_s:.3} s, fans {fans_s:.3} s, layouts {layouts_s:.3} s, \

@@ -326,8 +326,9 @@ pub fn plan_surface_with(
     }
     let stitch_width = params.stitch.stitch_width_mm;
     let prepared = clock.run("field", || {
-        progress.stage("field", 1);
-        field::prepare_field(garment, source, stitch_width)
+        // Vertices with their final distance (cuts add a few: the bar then grows).
+        progress.stage("field", garment.vertex_count() as u64);
+        field::prepare_field(garment, source, stitch_width, progress)
     })?;
     let (triangle_levels, elastic) = match levels {
         LevelSource::Painted(painted) => (painted.to_vec(), None),
@@ -352,8 +353,8 @@ pub fn plan_surface_with(
         )
     })?;
     let (prepared, compensated) = clock.run("field-compensated", || {
-        progress.stage("field-compensated", 1);
-        field_on_inverse_geometry(prepared, inverse, triangle_levels, stitch_width)
+        progress.stage("field-compensated", prepared.mesh.vertex_count() as u64);
+        field_on_inverse_geometry(prepared, inverse, triangle_levels, stitch_width, progress)
     })?;
     let build = clock.run("stitch-mesh", || {
         stitch::stitch_mesh(
@@ -522,6 +523,7 @@ fn field_on_inverse_geometry(
     inverse: Inverse,
     triangle_levels: &[u8],
     stitch_width_mm: f64,
+    progress: &dyn Progress,
 ) -> Result<(PreparedField, Compensated), PlanError> {
     let Some(solved) = inverse.solved else {
         let unit = vec![(1.0, 1.0); inverse.scales.len()];
@@ -555,7 +557,8 @@ fn field_on_inverse_geometry(
         triangle_levels,
         &inverse.scales,
     )?;
-    let deformed = field::prepare_deformed_field(&prepared, &solved.mesh, stitch_width_mm)?;
+    let deformed =
+        field::prepare_deformed_field(&prepared, &solved.mesh, stitch_width_mm, progress)?;
     if !solved.converged {
         tracing::warn!(
             iterations = solved.iterations,

@@ -81,7 +81,7 @@ pub fn run(args: PipelineArgs) -> miette::Result<()> {
     let ratio = first.triangle_count() as f64 / args.triangles.max(1) as f64;
     let mesh = hemisphere(edge * ratio.sqrt())?;
     mark("shape", &mut times);
-    let field = prepare_field(&mesh, &source, args.stitch_width_mm)?;
+    let field = prepare_field(&mesh, &source, args.stitch_width_mm, &NoProgress)?;
     mark("field", &mut times);
     let curves = wale_curves(
         &field.mesh,

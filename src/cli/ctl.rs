@@ -422,9 +422,9 @@ fn print_job(d: &JobDetail) {
         println!("help: {h}");
     }
     if let Some(f) = &j.failed_dir {
-        println!("design moved to: {}", f.display());
+        println!("design moved to: {} (in the failed folder)", f.display());
     }
-    println!("outputs: {}", j.out_dir.display());
+    println!("outputs: {} (in the output folder)", j.out_dir.display());
     for o in &j.outputs {
         println!("  {}", o.display());
     }

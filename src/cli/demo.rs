@@ -127,11 +127,14 @@ pub fn run(args: Args) -> miette::Result<()> {
         }
         let outcome = drive(&svc, &args.design, &dir, deadline).await;
         if args.console && outcome.is_ok() {
+            // Listen before saying so: a Ctrl-C right after the line must stop the demo
+            // cleanly, not kill it with the default action.
+            let stop = super::signals::StopSignals::listen()?;
             println!(
                 "knitd keeps running for the console at http://{}/ — press Ctrl-C to stop",
                 svc.addr
             );
-            wait_for_stop().await;
+            stop.wait().await;
         }
         svc.stop().await;
         outcome
@@ -275,22 +278,6 @@ async fn drive(
     }
     println!("  job store     {}", svc.config.store_path().display());
     Ok(())
-}
-
-/// Until Ctrl-C or SIGTERM.
-async fn wait_for_stop() {
-    use tokio::signal::unix::{signal, SignalKind};
-    match signal(SignalKind::terminate()) {
-        Ok(mut term) => {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-        }
-        Err(_) => {
-            let _ = tokio::signal::ctrl_c().await;
-        }
-    }
 }
 
 async fn wait_job(

@@ -46,6 +46,10 @@ pub struct Args {
     /// an accepted line (default: waits as long as it takes).
     #[arg(long)]
     pub patience_ms: Option<u64>,
+    /// The AYAB API version the simulated firmware reports (6; another value shows how the
+    /// driver refuses a board flashed with a firmware it does not speak).
+    #[arg(long, default_value_t = crate::machine::brother::protocol::API_VERSION)]
+    pub firmware_api: u8,
 }
 
 /// What the operator at the mock can type on its standard input.
@@ -82,6 +86,7 @@ pub fn run(args: Args) -> miette::Result<()> {
         dtr_reset: !args.no_dtr_reset,
         boot: Duration::from_millis(args.boot_ms),
         patience: args.patience_ms.map(Duration::from_millis),
+        api: args.firmware_api,
         realtime: false,
     })?;
     let mock = Arc::new(mock);

@@ -11,6 +11,7 @@ pub mod mock;
 pub mod plan;
 pub mod serve;
 pub mod shape;
+pub mod signals;
 
 /// knitd — computational knitting: design pipeline, Brother KH868 driver, Shima DAT output.
 #[derive(Debug, Parser)]

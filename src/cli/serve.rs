@@ -28,8 +28,10 @@ pub fn run(args: Args) -> miette::Result<()> {
         .map_err(|e| miette::miette!("cannot start the async runtime: {e}"))?;
     let result = runtime.block_on(async move {
         let backends = backends::builtin(&config)?;
+        // Listening before the service is up (its api.addr file says so).
+        let stop = super::signals::StopSignals::listen()?;
         let svc = service::start(config, backends).await?;
-        wait_for_stop_signal().await?;
+        stop.wait().await;
         tracing::info!("stop requested");
         svc.stop().await;
         Ok::<(), miette::Report>(())
@@ -37,17 +39,4 @@ pub fn run(args: Args) -> miette::Result<()> {
     // Planning threads cannot be interrupted; their jobs are planned again at the next start.
     runtime.shutdown_timeout(Duration::from_secs(2));
     result
-}
-
-async fn wait_for_stop_signal() -> miette::Result<()> {
-    use tokio::signal::unix::{signal, SignalKind};
-    let mut term = signal(SignalKind::terminate())
-        .map_err(|e| miette::miette!("cannot install the SIGTERM handler: {e}"))?;
-    let mut int = signal(SignalKind::interrupt())
-        .map_err(|e| miette::miette!("cannot install the SIGINT handler: {e}"))?;
-    tokio::select! {
-        _ = term.recv() => {}
-        _ = int.recv() => {}
-    }
-    Ok(())
 }

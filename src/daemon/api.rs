@@ -22,6 +22,8 @@ use tokio::sync::broadcast;
 
 use crate::machine::control::OperatorCommand;
 
+use super::config::PathsConfig;
+
 use super::console::{self, SheetView};
 use super::error::DaemonError;
 use super::knitting::{DaemonEvent, MachineHub, MachineView};
@@ -37,8 +39,46 @@ pub struct ApiState {
     pub token: Option<String>,
     /// Cancel requests of jobs still being planned.
     pub cancels: Arc<PlanningCancels>,
-    /// Where the designs of jobs that end without a plan go.
-    pub failed_dir: std::path::PathBuf,
+    /// The configured folders: paths in responses are given relative to them.
+    pub paths: PathsConfig,
+}
+
+/// Paths in API responses are relative to the configured folders, so that a client learns
+/// nothing about the host's file system layout beyond what it was told (docs/daemon.md "Paths
+/// in responses"): `design_dir` and `spool_path` to `[paths] state`, `out_dir` to
+/// `[paths] output`, `failed_dir` to `[paths] failed`, `outputs` and `dat` to the job's
+/// `out_dir`. A path outside its folder (a store written by an older layout) is cut to its
+/// file name rather than shown whole.
+fn relative_to(path: &std::path::Path, root: &std::path::Path) -> std::path::PathBuf {
+    match path.strip_prefix(root) {
+        Ok(rel) => rel.to_path_buf(),
+        Err(_) => path.file_name().map(Into::into).unwrap_or_default(),
+    }
+}
+
+impl PathsConfig {
+    fn public_job(&self, mut job: Job) -> Job {
+        let out_dir = job.out_dir.clone();
+        job.design_dir = relative_to(&job.design_dir, &self.state);
+        job.out_dir = relative_to(&out_dir, &self.output);
+        job.failed_dir = job.failed_dir.map(|d| relative_to(&d, &self.failed));
+        job.outputs = job
+            .outputs
+            .iter()
+            .map(|o| relative_to(o, &out_dir))
+            .collect();
+        job.dat = job.dat.map(|d| relative_to(&d, &out_dir));
+        job
+    }
+
+    fn public_delivery(&self, mut d: Delivery) -> Delivery {
+        d.spool_path = relative_to(&d.spool_path, &self.state);
+        d
+    }
+
+    fn public_deliveries(&self, ds: Vec<Delivery>) -> Vec<Delivery> {
+        ds.into_iter().map(|d| self.public_delivery(d)).collect()
+    }
 }
 
 /// `GET /v1/status`.
@@ -251,7 +291,7 @@ async fn status(State(s): State<ApiState>) -> Result<Json<StatusView>, ApiError>
     Ok(Json(StatusView {
         version: env!("CARGO_PKG_VERSION").to_string(),
         jobs,
-        spool_backlog: s.store.pending_deliveries(None)?,
+        spool_backlog: s.paths.public_deliveries(s.store.pending_deliveries(None)?),
         machines: s.hub.machines(),
     }))
 }
@@ -268,7 +308,10 @@ async fn jobs(
         }
         None => (q.offset, q.limit.unwrap_or(DEFAULT_PAGE).clamp(1, MAX_PAGE)),
     };
-    let page = s.store.jobs_page(offset, limit)?;
+    let page: Vec<Job> = (s.store.jobs_page(offset, limit)?)
+        .into_iter()
+        .map(|j| s.paths.public_job(j))
+        .collect();
     Ok(([(TOTAL_HEADER, total.to_string())], Json(page)))
 }
 
@@ -280,9 +323,9 @@ async fn job(
     let report = std::fs::read(job.out_dir.join("report.json"))
         .ok()
         .and_then(|bytes| serde_json::from_slice(&bytes).ok());
-    let deliveries = s.store.deliveries_of(&id)?;
+    let deliveries = s.paths.public_deliveries(s.store.deliveries_of(&id)?);
     Ok(Json(JobDetail {
-        job,
+        job: s.paths.public_job(job),
         report,
         deliveries,
     }))
@@ -294,7 +337,10 @@ async fn knit(
     Json(body): Json<KnitBody>,
 ) -> Result<(StatusCode, Json<Job>), ApiError> {
     s.hub.start(&id, &body.machine, body.auto_confirm)?;
-    Ok((StatusCode::ACCEPTED, Json(s.store.job(&id)?)))
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(s.paths.public_job(s.store.job(&id)?)),
+    ))
 }
 
 async fn command(
@@ -306,7 +352,7 @@ async fn command(
         let (store, cancels, failed) = (
             Arc::clone(&s.store),
             Arc::clone(&s.cancels),
-            s.failed_dir.clone(),
+            s.paths.failed.clone(),
         );
         let id = id.clone();
         // Moving a design folder is blocking file work: off the runtime.
@@ -321,7 +367,10 @@ async fn command(
     if !unplanned {
         s.hub.command(&id, cmd).await?;
     }
-    Ok((StatusCode::ACCEPTED, Json(s.store.job(&id)?)))
+    Ok((
+        StatusCode::ACCEPTED,
+        Json(s.paths.public_job(s.store.job(&id)?)),
+    ))
 }
 
 async fn machines(State(s): State<ApiState>) -> Json<Vec<MachineView>> {
@@ -359,7 +408,7 @@ async fn map_png(State(s): State<ApiState>, Path(id): Path<String>) -> Result<Re
 }
 
 async fn deliveries(State(s): State<ApiState>) -> Result<Json<Vec<Delivery>>, ApiError> {
-    Ok(Json(s.store.deliveries()?))
+    Ok(Json(s.paths.public_deliveries(s.store.deliveries()?)))
 }
 
 async fn openapi() -> Response {

@@ -148,7 +148,7 @@ pub async fn start(config: Config, backends: Backends) -> Result<RunningService,
         events: events.clone(),
         token: config.api.token.clone(),
         cancels: Arc::clone(&cancels),
-        failed_dir: config.paths.failed.clone(),
+        paths: config.paths.clone(),
     });
     let (api_stop, api_stopped) = oneshot::channel::<()>();
     let limits = HttpLimits {

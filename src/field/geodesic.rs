@@ -60,6 +60,7 @@ use super::layout::{EdgeLayout, Layouts};
 use super::source::ResolvedSource;
 use super::wave::{merge, Wave};
 use crate::mesh::{Adjacency, TriMesh, NO_FACE};
+use crate::progress::Progress;
 
 /// At most this many windows per face (plus a constant) are created before the propagation
 /// gives up and finishes with paths along edges (a bound on time for pathological meshes; real
@@ -113,6 +114,10 @@ pub const MERGE_TOLERANCE: f64 = 1e-3;
 /// 0.002 left wedges on the saddle test, 0.005 none; wider only costs windows.)
 pub const APPROXIMATE_DIRECTION_MARGIN: f64 = 0.005;
 
+/// Queue entries taken between two progress reports (each report counts over all vertices, a
+/// small cost next to the windows those entries propagate).
+const PROGRESS_EVERY_POPS: u64 = 1 << 15;
+
 /// Heap ids with this bit set are pseudo-source vertices, the others windows.
 const VERTEX: u32 = 1 << 31;
 /// No pseudo-source vertex (a window from the true source).
@@ -160,6 +165,7 @@ pub fn propagate(
     fans: &Fans,
     layouts: &Layouts,
     source: &ResolvedSource,
+    progress: &dyn Progress,
 ) -> Propagation {
     let n = mesh.vertex_count();
     let pseudo = fans
@@ -175,6 +181,7 @@ pub fn propagate(
         .collect();
     let mut s = Solver {
         mesh,
+        progress,
         adjacency,
         fans,
         layouts,
@@ -224,6 +231,8 @@ pub fn propagate(
 
 struct Solver<'a> {
     mesh: &'a TriMesh,
+    /// Told how many vertices have their final distance, now and then.
+    progress: &'a dyn Progress,
     adjacency: &'a Adjacency,
     fans: &'a Fans,
     layouts: &'a Layouts,
@@ -257,7 +266,15 @@ impl Solver<'_> {
     /// Takes windows and pseudo-sources from the queue until it is empty; true if `limit`
     /// windows were created first.
     fn run(&mut self, limit: u64) -> bool {
+        let mut pops = 0u64;
         while let Some(Reverse((Key(d), id, stamp))) = self.heap.pop() {
+            pops += 1;
+            if pops % PROGRESS_EVERY_POPS == 0 {
+                // Queue keys never decrease, so every vertex at or below `d` is final: the
+                // count is the real work done, and it only grows.
+                let settled = self.dist.iter().filter(|&&x| x <= d).count();
+                self.progress.advance(settled as u64);
+            }
             if id & VERTEX != 0 {
                 let v = id & !VERTEX;
                 if d == self.dist[v as usize] {
@@ -1057,8 +1074,14 @@ mod tests {
             p.x *= 2.0;
         }
         let adjacency = crate::mesh::Adjacency::new(&stretched).expect("manifold");
-        let field =
-            super::super::distance_from(&stretched, &adjacency, resolved, false).expect("field");
+        let field = super::super::distance_from(
+            &stretched,
+            &adjacency,
+            resolved,
+            false,
+            &crate::progress::NoProgress,
+        )
+        .expect("field");
         let (_, max) = errors(&stretched, &field.distance, |x| (x.x - 82.0).abs());
         assert!(max < 1e-9, "max {max}");
     }

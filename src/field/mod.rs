@@ -23,6 +23,7 @@ pub use prepare::{
 pub use source::{FieldSource, ResolvedSource};
 
 use crate::mesh::{Adjacency, TriMesh};
+use crate::progress::{NoProgress, Progress};
 
 /// A geodesic distance field: one value per vertex, in millimetres.
 #[derive(Debug, Clone, PartialEq)]
@@ -68,7 +69,7 @@ impl DistanceField {
 pub fn compute_distance(mesh: &TriMesh, source: &FieldSource) -> Result<DistanceField, FieldError> {
     let adjacency = Adjacency::new(mesh)?;
     let resolved = source.resolve(mesh, &adjacency)?;
-    distance_from(mesh, &adjacency, resolved, source.is_signed())
+    distance_from(mesh, &adjacency, resolved, source.is_signed(), &NoProgress)
 }
 
 /// Geodesic distance from an already resolved source (used again after cuts).
@@ -77,10 +78,11 @@ pub fn distance_from(
     adjacency: &Adjacency,
     source: ResolvedSource,
     signed: bool,
+    progress: &dyn Progress,
 ) -> Result<DistanceField, FieldError> {
     let fans = fan::Fans::new(mesh, adjacency)?;
     let layouts = layout::Layouts::new(mesh, adjacency);
-    let propagation = geodesic::propagate(mesh, adjacency, &fans, &layouts, &source);
+    let propagation = geodesic::propagate(mesh, adjacency, &fans, &layouts, &source, progress);
     let stats = FieldStats {
         windows: propagation.windows,
         pseudo_sources: propagation.pseudo_sources,

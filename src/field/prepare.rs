@@ -5,6 +5,7 @@ use super::check::{straight_line_check, StraightLineCheck};
 use super::isocurves::{closing_extrema, shortest_path_to_boundary, Extremum};
 use super::{distance_from, FieldError, FieldSource, FieldStats, ResolvedSource};
 use crate::mesh::{cut_along_path, Adjacency, CutMesh, TriMesh};
+use crate::progress::{NoProgress, Progress};
 
 /// At most this many cuts: each removes one extremum, so a garment needing more is noise.
 pub const MAX_CUTS: usize = 64;
@@ -74,6 +75,7 @@ pub fn prepare_field(
     mesh: &TriMesh,
     source: &FieldSource,
     stitch_width_mm: f64,
+    progress: &dyn Progress,
 ) -> Result<PreparedField, FieldError> {
     if !(stitch_width_mm.is_finite() && stitch_width_mm > 0.0) {
         return Err(FieldError::InvalidStitchWidth {
@@ -92,7 +94,9 @@ pub fn prepare_field(
         } else {
             resolved.remap(&origin, &adjacency)
         };
-        let field = distance_from(&current, &adjacency, on_mesh.clone(), signed)?;
+        // After a cut the field is computed anew: the bar starts again.
+        progress.advance(0);
+        let field = distance_from(&current, &adjacency, on_mesh.clone(), signed, progress)?;
         let boundary = adjacency.boundary_vertices(current.vertex_count());
         let extrema = closing_extrema(&adjacency, &field.distance, &boundary, stitch_width_mm);
         let Some(top) = extrema.first().copied() else {
@@ -182,6 +186,7 @@ pub fn prepare_deformed_field(
     prepared: &PreparedField,
     deformed: &TriMesh,
     stitch_width_mm: f64,
+    progress: &dyn Progress,
 ) -> Result<DeformedField, FieldError> {
     if !(stitch_width_mm.is_finite() && stitch_width_mm > 0.0) {
         return Err(FieldError::InvalidStitchWidth {
@@ -205,7 +210,8 @@ pub fn prepare_deformed_field(
     let mut origin = prepared.origin.clone();
     let mut recuts = Vec::new();
     loop {
-        let mut field = distance_from(&current, &adjacency, source.clone(), false)?;
+        progress.advance(0);
+        let mut field = distance_from(&current, &adjacency, source.clone(), false, progress)?;
         if prepared.signed {
             for (d, &p) in field.distance.iter_mut().zip(&from_prepared) {
                 if prepared.distance[p as usize] < 0.0 {
@@ -218,7 +224,13 @@ pub fn prepare_deformed_field(
         let Some(top) = extrema.first().copied() else {
             let mut prepared = prepared.clone();
             if !recuts.is_empty() {
-                let f = distance_from(&garment, &adjacency, source.clone(), prepared.signed)?;
+                let f = distance_from(
+                    &garment,
+                    &adjacency,
+                    source.clone(),
+                    prepared.signed,
+                    &NoProgress,
+                )?;
                 prepared.cuts.extend(recuts.iter().cloned());
                 prepared.check = straight_line_check(&garment, &source, &f.distance);
                 prepared.stats = f.stats;
@@ -285,6 +297,38 @@ mod tests {
         closed
     }
 
+    /// Records every `advance` (the field stage's bar).
+    #[derive(Default)]
+    struct Advances(std::sync::Mutex<Vec<u64>>);
+
+    impl Progress for Advances {
+        fn stage(&self, _name: &str, _total: u64) {}
+        fn advance(&self, done: u64) {
+            self.0.lock().unwrap().push(done);
+        }
+    }
+
+    #[test]
+    fn the_field_bar_counts_vertices_with_their_final_distance() {
+        let mesh = Hemisphere {
+            radius_mm: 120.0,
+            edge_mm: 2.0,
+        }
+        .build()
+        .unwrap();
+        let n = mesh.vertex_count() as u64;
+        let advances = Advances::default();
+        let source = FieldSource::Point(Vector3::new(120.0, 0.0, 0.0));
+        let prepared = prepare_field(&mesh, &source, 3.0, &advances).expect("prepared");
+        assert!(prepared.cuts.is_empty(), "one propagation, so one run of the bar");
+        let seen = advances.0.into_inner().unwrap();
+        assert_eq!(seen.first(), Some(&0), "the bar starts at 0");
+        assert!(seen.len() > 3, "the bar moves during the propagation: {seen:?}");
+        assert!(seen.windows(2).all(|w| w[0] <= w[1]), "it never goes back: {seen:?}");
+        let last = *seen.last().unwrap();
+        assert!(last <= n && last > n / 2, "{last} of {n} vertices");
+    }
+
     #[test]
     fn triple_peak_from_a_point_needs_cuts() {
         let mesh = TriplePeak::default().build().expect("valid");
@@ -295,7 +339,7 @@ mod tests {
             "no closed wale to fix"
         );
 
-        let prepared = prepare_field(&mesh, &source, 3.0).expect("prepared");
+        let prepared = prepare_field(&mesh, &source, 3.0, &NoProgress).expect("prepared");
         for cut in &prepared.cuts {
             eprintln!(
                 "cut from vertex {} (F {:.1} mm, escape {:.1} mm), {} edges, {:.1} mm",
@@ -313,7 +357,7 @@ mod tests {
         assert_eq!(prepared.origin.len(), prepared.mesh.vertex_count());
         // Deterministic.
         assert_eq!(
-            prepare_field(&mesh, &source, 3.0).expect("prepared"),
+            prepare_field(&mesh, &source, 3.0, &NoProgress).expect("prepared"),
             prepared
         );
     }
@@ -321,7 +365,8 @@ mod tests {
     #[test]
     fn hemisphere_from_its_boundary_is_cut_once() {
         let mesh = Hemisphere::default().build().expect("valid");
-        let prepared = prepare_field(&mesh, &FieldSource::Boundary, 3.0).expect("prepared");
+        let prepared =
+            prepare_field(&mesh, &FieldSource::Boundary, 3.0, &NoProgress).expect("prepared");
         assert_eq!(prepared.cuts.len(), 1);
         assert_eq!(prepared.cuts[0].extremum, 0, "the pole");
         assert_eq!(closed_wales(&prepared.mesh, &prepared.distance, 3.0), 0);
@@ -337,11 +382,11 @@ mod tests {
     fn flat_sheet_needs_no_cut() {
         let mesh = Sheet::default().build().expect("valid");
         let source = FieldSource::Point(Vector3::new(0.0, 75.0, 0.0));
-        let prepared = prepare_field(&mesh, &source, 3.0).expect("prepared");
+        let prepared = prepare_field(&mesh, &source, 3.0, &NoProgress).expect("prepared");
         assert!(prepared.cuts.is_empty());
         assert_eq!(prepared.mesh, mesh);
         assert!(matches!(
-            prepare_field(&mesh, &source, 0.0),
+            prepare_field(&mesh, &source, 0.0, &NoProgress),
             Err(FieldError::InvalidStitchWidth { .. })
         ));
     }
@@ -358,7 +403,7 @@ mod tests {
         .build()
         .expect("valid");
         let source = FieldSource::Point(Vector3::new(0.0, 30.0, 0.0));
-        let prepared = prepare_field(&sheet, &source, 3.0).expect("prepared");
+        let prepared = prepare_field(&sheet, &source, 3.0, &NoProgress).expect("prepared");
         assert!(prepared.cuts.is_empty());
         let mut peaked = prepared.mesh.clone();
         let tip = Vector3::new(60.0, 30.0, 0.0);
@@ -368,10 +413,10 @@ mod tests {
                 p.z = 40.0 * (1.0 - d / 12.0);
             }
         }
-        let own = prepare_field(&peaked, &source, 3.0).expect("its own cuts");
+        let own = prepare_field(&peaked, &source, 3.0, &NoProgress).expect("its own cuts");
         assert!(!own.cuts.is_empty(), "the cone closes no isocurve");
 
-        let deformed = prepare_deformed_field(&prepared, &peaked, 3.0).expect("recut");
+        let deformed = prepare_deformed_field(&prepared, &peaked, 3.0, &NoProgress).expect("recut");
         assert!(!deformed.recuts.is_empty());
         assert_eq!(closed_wales(&deformed.mesh, &deformed.distance, 3.0), 0);
         // Both meshes got the same slits; the garment keeps its own (flat) positions and its
@@ -389,17 +434,18 @@ mod tests {
         assert!(check_topology(&deformed.mesh).expect("clean").is_disk());
         // Deterministic, and nothing to do for the undeformed copy.
         assert_eq!(
-            prepare_deformed_field(&prepared, &peaked, 3.0).expect("recut"),
+            prepare_deformed_field(&prepared, &peaked, 3.0, &NoProgress).expect("recut"),
             deformed
         );
-        let same = prepare_deformed_field(&prepared, &prepared.mesh, 3.0).expect("same");
+        let same =
+            prepare_deformed_field(&prepared, &prepared.mesh, 3.0, &NoProgress).expect("same");
         assert!(same.recuts.is_empty());
         assert_eq!(same.prepared, prepared);
         // A copy with other faces is refused.
         let mut other = peaked.clone();
         other.triangles.swap(0, 1);
         assert!(matches!(
-            prepare_deformed_field(&prepared, &other, 3.0),
+            prepare_deformed_field(&prepared, &other, 3.0, &NoProgress),
             Err(FieldError::DeformedMeshMismatch { .. })
         ));
     }

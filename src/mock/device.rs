@@ -141,6 +141,8 @@ pub struct DeviceOptions {
     /// A careful operator waits at the turn for the beep of an accepted line; after this many
     /// ns they move on anyway (`None`: they wait as long as it takes).
     pub patience_ns: Option<u64>,
+    /// The API version reported in cnfInfo.
+    pub api: u8,
 }
 
 impl Default for DeviceOptions {
@@ -152,6 +154,7 @@ impl Default for DeviceOptions {
             boot_ns: 1_000_000_000,
             dtr_reset: true,
             patience_ns: None,
+            api: API_VERSION,
         }
     }
 }
@@ -565,7 +568,7 @@ impl Device {
                 // strncpy leaves the 22nd byte as whatever was on the stack.
                 self.info_noise = self.info_noise.wrapping_mul(37).wrapping_add(11);
                 let mut p = DeviceMessage::CnfInfo {
-                    api: API_VERSION,
+                    api: self.opts.api,
                     major: 1,
                     minor: 0,
                     patch: 0,

@@ -60,6 +60,9 @@ pub struct MockConfig {
     /// Ask for real-time scheduling for the mock's thread (the bench: the device side must
     /// not be what is slow on a busy host).
     pub realtime: bool,
+    /// The API version the firmware reports in cnfInfo (6: AYAB 1.0). Another value simulates a
+    /// board flashed with a firmware whose frames this driver does not know.
+    pub api: u8,
 }
 
 impl Default for MockConfig {
@@ -76,6 +79,7 @@ impl Default for MockConfig {
             boot: Duration::from_millis(1000),
             patience: None,
             realtime: false,
+            api: crate::machine::brother::protocol::API_VERSION,
         }
     }
 }
@@ -88,6 +92,7 @@ impl MockConfig {
             boot_ns: self.boot.as_nanos() as u64,
             dtr_reset: self.dtr_reset,
             patience_ns: self.patience.map(|p| p.as_nanos() as u64),
+            api: self.api,
             ..DeviceOptions::default()
         }
     }

@@ -224,6 +224,7 @@ pub(crate) mod inproc {
     pub(crate) struct Daemon {
         rt: tokio::runtime::Runtime,
         svc: Option<RunningService>,
+        paths: knitd::daemon::config::PathsConfig,
     }
 
     impl Daemon {
@@ -233,8 +234,13 @@ pub(crate) mod inproc {
                 .enable_all()
                 .build()
                 .unwrap();
+            let paths = config.paths.clone();
             let svc = rt.block_on(daemon::start(config, backends)).unwrap();
-            Daemon { rt, svc: Some(svc) }
+            Daemon {
+                rt,
+                svc: Some(svc),
+                paths,
+            }
         }
 
         pub(crate) fn svc(&self) -> &RunningService {
@@ -265,8 +271,35 @@ pub(crate) mod inproc {
             let _: Job = self.post(&format!("/v1/jobs/{id}/command"), &cmd).unwrap();
         }
 
+        /// Every job as the API gives it, its paths (relative to the configured folders in
+        /// the API, which this checks) joined back onto those folders for the test to read.
         pub(crate) fn jobs(&self) -> Vec<Job> {
-            self.get("/v1/jobs").unwrap()
+            let jobs: Vec<Job> = self.get("/v1/jobs").unwrap();
+            jobs.into_iter().map(|j| self.on_disk(j)).collect()
+        }
+
+        pub(crate) fn on_disk(&self, mut job: Job) -> Job {
+            let relative = |p: &Path| {
+                assert!(
+                    p.is_relative(),
+                    "the API gave {job_id}'s path {p:?} whole",
+                    job_id = job.id
+                );
+            };
+            relative(&job.design_dir);
+            relative(&job.out_dir);
+            job.design_dir = self.paths.state.join(&job.design_dir);
+            job.out_dir = self.paths.output.join(&job.out_dir);
+            if let Some(f) = &job.failed_dir {
+                relative(f);
+                job.failed_dir = Some(self.paths.failed.join(f));
+            }
+            for o in job.outputs.iter().chain(job.dat.iter()) {
+                relative(o);
+            }
+            job.outputs = job.outputs.iter().map(|o| job.out_dir.join(o)).collect();
+            job.dat = job.dat.as_ref().map(|d| job.out_dir.join(d));
+            job
         }
 
         pub(crate) fn wait_for(&self, what: &str, pick: impl Fn(&Job) -> bool) -> Job {
@@ -330,8 +363,11 @@ pub(crate) mod inproc {
                 fs::read(&share_file).unwrap(),
                 fs::read(job.out_dir.join("program.dat")).unwrap()
             );
-            let status: StatusView = d.get("/v1/status").unwrap();
-            assert!(status.spool_backlog.is_empty());
+            // The file is renamed onto the share before the store records the delivery.
+            let status: StatusView = eventually("the delivery recorded", || {
+                let status: StatusView = d.get("/v1/status").unwrap();
+                status.spool_backlog.is_empty().then_some(status)
+            });
             assert_eq!(status.jobs.get("done"), Some(&1));
             d.stop();
         }
@@ -850,12 +886,15 @@ mod process {
         assert_eq!(twins.len(), 2);
         assert_ne!(twins[0]["id"], twins[1]["id"]);
         let slow_job = jobs.iter().find(|j| j["name"] == "slow").unwrap();
-        let where_ = slow_job["failed_dir"]
-            .as_str()
-            .or(slow_job["design_dir"].as_str())
-            .unwrap();
+        // The API's paths are relative to the configured folders.
+        let where_ = match slow_job["failed_dir"].as_str() {
+            Some(failed) => dir.join("failed").join(failed),
+            None => dir
+                .join("state")
+                .join(slow_job["design_dir"].as_str().unwrap()),
+        };
         assert_eq!(
-            fs::read_to_string(Path::new(where_).join("garment.obj")).unwrap(),
+            fs::read_to_string(where_.join("garment.obj")).unwrap(),
             mesh,
             "taken whole"
         );

@@ -8,6 +8,7 @@ use knitd::field::{
 };
 use knitd::mesh::shapes::{Hemisphere, Sleeve, TriplePeak};
 use knitd::mesh::{check_topology, format_ply_with_distance, parse_obj, TriMesh};
+use knitd::progress::NoProgress;
 use nalgebra::Vector3;
 
 knitd_test!(shape_command_exports_disks, |dir| {
@@ -64,7 +65,7 @@ knitd_test!(field_of_a_read_mesh_is_written_as_ply, |dir| {
     assert!(status.success());
     let mesh = read_obj(&obj);
     let source = FieldSource::Point(Vector3::new(-100.0, 0.0, 0.0));
-    let prepared = prepare_field(&mesh, &source, 3.0).expect("prepared");
+    let prepared = prepare_field(&mesh, &source, 3.0, &NoProgress).expect("prepared");
     assert!(!prepared.cuts.is_empty(), "the peaks need cuts");
     let ply = dir.join("field.ply");
     std::fs::write(

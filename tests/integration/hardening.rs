@@ -542,6 +542,72 @@ knitd_test!(bug10_api_errors_for_bad_paths_and_bodies_are_json, |dir| {
 });
 
 knitd_test!(
+    bug10_api_paths_are_relative_to_the_configured_folders,
+    |dir| {
+        fs::create_dir(dir.join("share")).unwrap();
+        let d = fake_daemon(config(dir, true), Arc::new(FakePlanner), 1);
+        drop_design(&dir.join("inbox"), "vest", "name = \"vest\"\n");
+        drop_design(&dir.join("inbox"), "bad", "fail: no garment\n");
+        let vest = d.wait_for("vest planned", |j| {
+            j.name == "vest" && j.state == JobState::Planned
+        });
+        d.wait_for("bad failed", |j| {
+            j.name == "bad" && j.state == JobState::Failed
+        });
+        eventually("the DAT delivered", || {
+            let ds: serde_json::Value = d.get("/v1/deliveries").unwrap();
+            ds[0]["delivered"].as_bool().filter(|&x| x).map(|_| ())
+        });
+        // No response may carry a path of this host: every string is checked, in every shape.
+        fn strings<'a>(v: &'a serde_json::Value, out: &mut Vec<&'a str>) {
+            match v {
+                serde_json::Value::String(s) => out.push(s),
+                serde_json::Value::Array(a) => a.iter().for_each(|x| strings(x, out)),
+                serde_json::Value::Object(o) => o.values().for_each(|x| strings(x, out)),
+                _ => {}
+            }
+        }
+        let root = dir.to_string_lossy().into_owned();
+        for path in [
+            "/v1/jobs".to_string(),
+            format!("/v1/jobs/{}", vest.id),
+            "/v1/deliveries".to_string(),
+            "/v1/status".to_string(),
+        ] {
+            let body: serde_json::Value = d.get(&path).unwrap();
+            let mut all = Vec::new();
+            strings(&body, &mut all);
+            assert!(!all.is_empty(), "{path} gave nothing to check");
+            for s in all {
+                assert!(
+                    !s.contains(&root) && !s.starts_with('/'),
+                    "{path} names {s:?}"
+                );
+            }
+        }
+        // And the relative paths say where the files are (`Daemon::jobs` joins them back).
+        let detail: serde_json::Value = d.get(&format!("/v1/jobs/{}", vest.id)).unwrap();
+        assert_eq!(detail["dat"], "program.dat");
+        let spool = detail["deliveries"][0]["spool_path"].as_str().unwrap();
+        // Delivered, so the spool copy is gone; its folder is the state folder's spool.
+        assert!(
+            dir.join("state")
+                .join(spool)
+                .parent()
+                .is_some_and(|p| p.is_dir())
+                && spool.starts_with("spool/"),
+            "{spool} is not in the state folder's spool"
+        );
+        assert!(vest.out_dir.join("program.dat").is_file());
+        assert!(vest.design_dir.join("design.toml").is_file());
+        let bad = d.jobs().into_iter().find(|j| j.name == "bad").unwrap();
+        let failed = bad.failed_dir.expect("a failed folder");
+        assert!(failed.starts_with(dir.join("failed")) && failed.join("error.txt").is_file());
+        d.stop();
+    }
+);
+
+knitd_test!(
     bug10_huge_durations_are_refused_instead_of_panicking,
     |dir| {
         let out = super::util::knitd()

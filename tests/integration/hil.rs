@@ -778,6 +778,32 @@ knitd_test!(hil_wrong_machine_code_is_refused, |dir| {
     ));
 });
 
+knitd_test!(hil_a_firmware_speaking_another_api_is_refused, |dir| {
+    // An older firmware lacks API 6's frames and a newer one may change them: both would knit
+    // wrong needles, so the driver stops at the handshake with the reason (API 255 is also what
+    // a board answering with a corrupted cnfInfo can report).
+    for api in [5u8, 7, 255] {
+        let m = MockMachine::start(MockConfig {
+            api,
+            link: Some(dir.join(format!("api{api}"))),
+            ..mock_config(dir, FaultPlan::none())
+        })
+        .unwrap();
+        let run = knit(&m.port(), job(dir, 5, true), no_script);
+        match &run.outcome {
+            Err(e @ DriverError::UnsupportedApi { api: seen, .. }) => {
+                assert_eq!(*seen, api);
+                assert!(e.to_string().contains(&format!("API {api}")), "{e}");
+            }
+            other => panic!("API {api}: expected a refusal, got {other:?}"),
+        }
+        assert!(
+            m.status().passes.is_empty(),
+            "API {api}: nothing may be knitted"
+        );
+    }
+});
+
 fn plan_dir(dir: &Path, passes: u32) -> PathBuf {
     let plan = dir.join("plan");
     std::fs::create_dir_all(&plan).unwrap();

@@ -23,7 +23,7 @@ struct Plan {
 fn plan(shape: Shape, source: FieldSource, s_w: f64, s_h: f64, diffusion: bool) -> Plan {
     let input = shape.build().expect("shape builds");
     let shape_name = shape.name();
-    let field = prepare_field(&input, &source, s_w).expect("field");
+    let field = prepare_field(&input, &source, s_w, &NoProgress).expect("field");
     let curves = wale_curves(&field.mesh, &field.distance, s_w, s_h)
         .unwrap_or_else(|e| panic!("wale curves of {shape_name} at {s_w} × {s_h}: {e:?}"));
     let mut params = StitchParams::new(s_w, s_h);

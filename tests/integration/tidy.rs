@@ -507,3 +507,69 @@ knitd_test!(readme_design_format_is_what_the_parser_reads, |dir| {
         "only {tried} commented options found in the README block"
     );
 });
+
+/// The options of `config/knitd.toml`, set or shown commented out (`# dir = "/mnt/shima"`), as
+/// `section.key` (`[[machine]] key` for the machine tables).
+fn service_config_options() -> BTreeSet<String> {
+    let text = read(&repo_root().join("config/knitd.toml"));
+    let mut section = String::new();
+    let mut options = BTreeSet::new();
+    for line in text.lines() {
+        let line = line.trim();
+        if let Some(name) = line.strip_prefix("[[").and_then(|l| l.strip_suffix("]]")) {
+            section = format!("[[{name}]] ");
+            continue;
+        }
+        if let Some(name) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+            section = format!("{name}.");
+            continue;
+        }
+        let option = if line.starts_with('#') {
+            commented_option(line)
+        } else {
+            Some(line.to_string()).filter(|l| l.contains(" = "))
+        };
+        if let Some((key, _)) = option.as_deref().and_then(|o| o.split_once(" = ")) {
+            options.insert(format!("{section}{}", key.trim()));
+        }
+    }
+    options
+}
+
+/// The option names of the table in docs/daemon.md's "## Configuration" section.
+fn documented_service_options() -> BTreeSet<String> {
+    let text = read(&repo_root().join("docs/daemon.md"));
+    let section = text
+        .split("\n## Configuration")
+        .nth(1)
+        .expect("docs/daemon.md has a '## Configuration' section");
+    let section = section.split("\n## ").next().unwrap_or(section);
+    section
+        .lines()
+        .filter_map(|l| l.strip_prefix("| `"))
+        .filter_map(|l| l.split('`').next())
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn every_service_option_is_in_the_bundled_config_and_the_docs() {
+    let bundled = service_config_options();
+    let documented = documented_service_options();
+    assert!(
+        bundled.len() > 20 && bundled.contains("paths.inbox"),
+        "config/knitd.toml read wrongly: {bundled:?}"
+    );
+    let undocumented: Vec<_> = bundled.difference(&documented).collect();
+    let not_bundled: Vec<_> = documented.difference(&bundled).collect();
+    assert!(
+        undocumented.is_empty() && not_bundled.is_empty(),
+        "config/knitd.toml and the option table of docs/daemon.md differ:\n  in the config, not \
+         documented: {undocumented:?}\n  documented, not in the config: {not_bundled:?}"
+    );
+    // And the bundled file is what the parser reads: every option known (unknown ones are
+    // errors), every value the default it claims to be (checked by the config's unit test).
+    let path = repo_root().join("config/knitd.toml");
+    knitd::daemon::Config::parse(&read(&path), &path, Path::new("/"))
+        .unwrap_or_else(|e| panic!("config/knitd.toml does not parse: {e:?}"));
+}

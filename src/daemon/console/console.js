@@ -620,7 +620,7 @@
             )
           : slot(null),
         job.failed_dir
-          ? el("div", { class: "failed-dir" }, "The design was moved to " + job.failed_dir)
+          ? el("div", { class: "failed-dir" }, "The design was moved to the failed folder: " + job.failed_dir)
           : slot(null),
         slot(datOf(job)),
         slot(actionsOf(job))

@@ -26,9 +26,13 @@ pub enum DriverError {
     ))]
     HandshakeTimeout { port: String, waited_ms: u64 },
 
-    #[error("the firmware on {port} speaks AYAB API {api}; API 6 or newer is needed")]
-    #[diagnostic(help("flash the board with AYAB firmware 1.0 or newer (API 6)"))]
-    ApiTooOld { port: String, api: u8 },
+    #[error("the firmware on {port} speaks AYAB API {api}; this driver speaks API 6 only")]
+    #[diagnostic(help(
+        "the frames of other API versions differ (an older firmware lacks them, a newer one may \
+         change them), so knitting would select wrong needles: flash the board with AYAB \
+         firmware 1.0.x (API 6)"
+    ))]
+    UnsupportedApi { port: String, api: u8 },
 
     #[error("the firmware refused reqInit for machine code {machine}: error 0x{err:02X}")]
     #[diagnostic(help(

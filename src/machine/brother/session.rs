@@ -743,24 +743,19 @@ impl Session {
                         patch,
                         suffix,
                     }) => {
-                        if api < API_VERSION {
-                            return Err(Stop::Fatal(DriverError::ApiTooOld {
+                        // Only API 6 is spoken: the reference host's "≥ 6" would knit a
+                        // newer firmware's frames (or a corrupted cnfInfo's 255) as if they
+                        // were API 6 ones.
+                        if api != API_VERSION {
+                            return Err(Stop::Fatal(DriverError::UnsupportedApi {
                                 port: self.port.clone(),
                                 api,
                             }));
                         }
                         let suffix = printable(&suffix);
-                        let newer = if api > API_VERSION {
-                            format!(
-                                "; newer than the API {API_VERSION} this driver speaks (as the \
-                                 reference host, it goes on)"
-                            )
-                        } else {
-                            String::new()
-                        };
                         self.link_state(
                             LinkState::Connecting,
-                            format!("firmware {major}.{minor}.{patch}{suffix} (API {api}{newer})"),
+                            format!("firmware {major}.{minor}.{patch}{suffix} (API {api})"),
                         );
                         return Ok(());
                     }
