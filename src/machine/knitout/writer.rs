@@ -915,6 +915,43 @@ mod tests {
     }
 
     #[test]
+    fn a_yarn_too_short_for_its_hook_is_knitted_with_the_other_yarn() {
+        // A two-course region of three wales (like a spire on the triple-peak): both yarns come
+        // in on the hook, and one of them must let go of it before it has knitted two loops.
+        // Its three stitches are knitted with the other yarn instead of refusing the map.
+        use Direction::{Left, Right};
+        let runs = [
+            (Right, 0, 5, 0),
+            (Left, 0, 5, 0),
+            (Right, 0, 5, 0),
+            (Left, 0, 5, 0),
+            (Right, 8, 10, 1),
+            (Left, 8, 10, 1),
+        ];
+        let soft = [(4, 8), (5, 8), (5, 9)];
+        let map = synthetic::from_runs(12, &runs, |c, w| {
+            if c >= 4 && !soft.contains(&(c, w)) {
+                Yarn::Firm
+            } else if c >= 4 {
+                Yarn::Soft
+            } else {
+                synthetic::birdseye(c, w)
+            }
+        });
+        let prog = program(&map);
+        let text = prog.to_text();
+        assert!(
+            text.contains("yarn region 1 from course 4: its firm yarn has 3 stitch(es)"),
+            "{text}"
+        );
+        validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        // Region 1 is knitted by the soft carrier alone.
+        let region1 = &text[text.find("; course 4 ").unwrap()..];
+        assert!(!region1.contains("inhook 3"), "{text}");
+        assert!(!region1.contains(" f11 3"), "{text}");
+    }
+
+    #[test]
     fn text_round_trips_through_the_parser() {
         let prog = program(&synthetic::with_yarns(
             synthetic::short_row_wedge(12, 3),

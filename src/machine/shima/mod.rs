@@ -34,9 +34,9 @@ pub enum DatError {
     #[diagnostic(help("split the garment into several programs"))]
     TooTall { height: usize },
 
-    #[error("needle {needle} is left of needle 0, which a DAT cannot place")]
+    #[error("needle {needle} is left of needle 1: a DAT keeps slot 0 for the stopping mark left of a course")]
     #[diagnostic(help(
-        "knitd writes needles from 1 (wale w on needle w+1); renumber the program"
+        "knitd's programs put wale w on needle w+2 (needle 1 for kicks at the left edge); renumber the program from needle 1"
     ))]
     NegativeNeedle { needle: i32 },
 
