@@ -15,7 +15,8 @@
 //! - a yarn-inserting hook is released once its yarn has knitted `hook_release_loops` loops;
 //!   when the program needs the hook free sooner (another carrier comes in, a pass would reach
 //!   the hook, the yarn leaves), it is released early, never before the yarn has knitted
-//!   [`MIN_LOOPS_BEFORE_RELEASE`] loops: a map that would need that is refused;
+//!   [`MIN_LOOPS_BEFORE_RELEASE`] loops: a yarn that would need that is knitted with its run's
+//!   other yarn (the program is written again), and a map where that cannot help is refused;
 //! - each course: one pass per carrier (carriers coming in go last, the one with more stitches
 //!   first; otherwise the order that sweeps fewer parked carriers, firm first when equal) in
 //!   the course's direction over that
