@@ -59,11 +59,22 @@ impl FittedTube {
                 format!("not below top_mm = {}", self.top_mm),
             ));
         }
-        if !(offset_mm.is_finite() && offset_mm >= 0.0) {
+        // A negative offset (a negative ease beyond the contact thickness) knits the tube
+        // smaller than the limb, so that it is stretched onto it and presses on the skin; it
+        // may shrink the girth by at most half.
+        let narrowest = limb
+            .profile
+            .iter()
+            .map(|&(_, r)| r)
+            .fold(f64::INFINITY, f64::min);
+        if !(offset_mm.is_finite() && offset_mm >= -0.5 * narrowest) {
             return Err(bad(
                 "offset",
                 offset_mm,
-                "negative or not a number (contact thickness plus ease)".into(),
+                format!(
+                    "not a number or below -{:.1} mm, half the narrowest radius of the limb (contact thickness plus ease)",
+                    0.5 * narrowest
+                ),
             ));
         }
         let radius = |z: f64| limb.radius_at(z) + offset_mm;
@@ -132,6 +143,7 @@ mod tests {
         ] {
             assert!(bad.build(&body, 3.0).is_err(), "{bad:?}");
         }
-        assert!(tube.build(&body, -1.0).is_err());
+        assert!(tube.build(&body, -1.0).is_ok());
+        assert!(tube.build(&body, -30.0).is_err());
     }
 }

@@ -244,9 +244,9 @@ impl ElasticFile {
         bounded(
             "ease_mm",
             self.ease_mm,
-            0.0,
+            -50.0,
             200.0,
-            "the gap between garment and skin in pose 0 beyond the contact thickness, in mm (0 for a tight fit)",
+            "the gap between the garment's stress-free shape and the skin beyond the contact thickness, in mm: 0 for a garment that just touches, negative for a tight garment knitted smaller than the body (it is stretched on and presses on the skin)",
         )?;
         bounded(
             "steps_per_pose",

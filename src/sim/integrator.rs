@@ -5,34 +5,47 @@
 //!   E(x) = Σᵢ mᵢ/(2h²) |xᵢ − x̂ᵢ|² − Σᵢ mᵢ g·xᵢ + Σ membrane + Σ bending + Σ contact + Σ friction
 //!
 //! with x̂ = xₙ + h vₙ (Martin et al. 2011; IPC's formulation). Its minimiser is the
-//! backward-Euler update; then vₙ₊₁ = (xₙ₊₁ − xₙ)/h. Each Newton iteration re-queries the
-//! contacts at the current iterate, assembles the gradient and the PSD-projected Hessian into
-//! the fixed sparse pattern, solves with the reused symbolic Cholesky and backtracks on E
-//! (Armijo). It stops when the Newton step moves no vertex by more than the tolerance.
+//! backward-Euler update; then vₙ₊₁ = (xₙ₊₁ − xₙ)/h. Friction is lagged over the step (its
+//! normal forces, tangent bases and reference points are taken at xₙ), and the penalty contact
+//! is evaluated on the body's true distance at every trial position, so E is one fixed function
+//! of x for the whole step: each Newton iteration assembles the gradient and the PSD-projected
+//! Hessian into the fixed sparse pattern, solves with the reused symbolic Cholesky and
+//! backtracks on E (Armijo), and the iteration converges on that one energy. It stops when the
+//! Newton step moves no vertex by more than the tolerance.
 //!
 //! Everything here is in SI units (m, kg, s, N, J).
 
 use nalgebra::{Matrix3, Vector3};
 
 use super::bending::BendingElement;
-use super::contact::{tangent_basis, ContactParams, VertexContact};
+use super::contact::{tangent_basis, ContactParams, Friction, Penalty};
 use super::linear::{BlockId, NewtonSystem, NO_BLOCK};
 use super::orthotropic::MembraneElement;
 use super::surface::{Surface, SurfaceTopology};
-
-/// Contacts are frozen once a Newton step moves no vertex by more than this (m)…
-const FREEZE_STEP: f64 = 1e-4;
-/// …or after this many iterations of a step.
-const FREEZE_ITERATIONS: u32 = 30;
-/// A frozen solve is accepted when re-queried contacts change no vertex's penetration into the
-/// contact thickness by more than this (m): with the default contact stiffness, 10 Pa of
-/// contact pressure.
-const DRIFT_TOLERANCE: f64 = 1e-6;
 
 /// Where friction acts, a step has converged only when its Newton step is also below this
 /// fraction of the stick zone ε = ε_v h: the stick zone is that small, so a looser tolerance
 /// would stop Newton while a sliding vertex is still held as if stuck.
 const STICK_TOLERANCE: f64 = 0.1;
+
+/// Body triangles whose normal turns more than 25° from a vertex's contact normal are the other
+/// wall of a crease (see `find_penalties`).
+const CREASE_COS: f64 = 0.9;
+
+/// Friction is lagged again at most this many times per step…
+const MAX_LAGGING_ROUNDS: u32 = 8;
+/// …until no vertex's lagged normal force changes by more than this fraction of the largest
+/// one.
+const LAG_TOLERANCE: f64 = 1e-2;
+
+/// Work arrays of the Newton iteration.
+struct NewtonScratch<'a> {
+    g: &'a mut [Vector3<f64>],
+    rhs: &'a mut [f64],
+    trial: &'a mut Vec<Vector3<f64>>,
+    penalties: &'a mut Vec<Penalty>,
+    trial_penalties: &'a mut Vec<Penalty>,
+}
 
 /// The garment as a discrete mechanical system.
 pub struct Model {
@@ -60,8 +73,6 @@ pub struct StepParams {
     /// Contact pressure per penetration, Pa/m.
     pub contact_stiffness: f64,
     pub contact: ContactParams,
-    /// Body contacts are looked for up to this distance beyond the thickness, m.
-    pub contact_margin: f64,
     /// Newton tolerance on the largest vertex move of a Newton step, m.
     pub tolerance: f64,
     pub max_iterations: u32,
@@ -204,13 +215,18 @@ impl Model {
     }
 
     /// The incremental potential at `x` for the step from `xn` (predicted position `xhat`).
+    /// The penalty contacts are queried at `x` (into `penalties`).
+    #[allow(clippy::too_many_arguments)]
     fn total_energy(
         &self,
         x: &[Vector3<f64>],
         xn: &[Vector3<f64>],
         xhat: &[Vector3<f64>],
-        contacts: &[VertexContact],
+        body: Option<&BodyStep<'_>>,
+        friction: &[Friction],
         p: &StepParams,
+        hint: &mut [u32],
+        penalties: &mut Vec<Penalty>,
     ) -> f64 {
         let inv_h2 = 1.0 / (p.h * p.h);
         let mut e = 0.0;
@@ -220,7 +236,11 @@ impl Model {
                 - m * p.gravity.dot(&(x[i] - xn[i]));
         }
         e += self.elastic_energy(x);
-        for c in contacts {
+        self.find_penalties(x, body, p, hint, penalties);
+        for c in penalties.iter() {
+            e += c.energy(&x[c.vertex as usize], &p.contact);
+        }
+        for c in friction {
             e += c.energy(&x[c.vertex as usize], &p.contact);
         }
         e
@@ -231,7 +251,8 @@ impl Model {
         &mut self,
         x: &[Vector3<f64>],
         xhat: &[Vector3<f64>],
-        contacts: &[VertexContact],
+        penalties: &[Penalty],
+        friction: &[Friction],
         p: &StepParams,
         g: &mut [Vector3<f64>],
     ) {
@@ -275,7 +296,13 @@ impl Model {
                 }
             }
         }
-        for c in contacts {
+        for c in penalties {
+            let i = c.vertex as usize;
+            let (cg, ch) = c.gradient_hessian(&x[i], &p.contact);
+            g[i] += cg;
+            self.system.add_block(self.diagonal_blocks[i], &ch);
+        }
+        for c in friction {
             let i = c.vertex as usize;
             let (cg, ch) = c.gradient_hessian(&x[i], &p.contact);
             g[i] += cg;
@@ -295,77 +322,240 @@ impl Model {
         }
     }
 
-    /// The contacts of every garment vertex near the body at the iterate `x`.
-    fn find_contacts(
+    /// The penalty contacts at `x`: every garment vertex closer to the body (at the end of the
+    /// step) than the contact thickness, with the tangent plane at its closest body point.
+    fn find_penalties(
         &self,
         x: &[Vector3<f64>],
-        xn: &[Vector3<f64>],
         body: Option<&BodyStep<'_>>,
         p: &StepParams,
         hint: &mut [u32],
-        out: &mut Vec<VertexContact>,
+        out: &mut Vec<Penalty>,
     ) {
         out.clear();
         let Some(body) = body else {
             return;
         };
-        let reach = p.contact.thickness + p.contact_margin;
-        for i in 0..self.vertex_count {
-            let cp = body.end.closest(body.topology, &x[i], hint[i]);
+        for (i, xi) in x.iter().enumerate() {
+            let cp = body.end.closest(body.topology, xi, hint[i]);
             hint[i] = cp.triangle;
-            if cp.distance >= reach {
+            if cp.distance >= p.contact.thickness {
                 continue;
             }
             let stiffness = p.contact_stiffness * self.vertex_area[i];
-            let normal_force = stiffness * (p.contact.thickness - cp.distance).max(0.0);
-            let b_start = body.start.point(body.topology, cp.triangle, cp.barycentric);
-            out.push(VertexContact {
+            out.push(Penalty {
                 vertex: i as u32,
                 plane_point: cp.point,
                 normal: cp.normal,
                 stiffness,
-                normal_force,
+            });
+            // In a crease of the body (the back of a bent knee) the vertex also touches the
+            // opposite wall; with the closest point alone the contact energy would have a kink
+            // along the crease's bisector, and Newton would stall on it.
+            if let Some(other) = body.end.closest_facing(
+                body.topology,
+                xi,
+                &cp.normal,
+                CREASE_COS,
+                p.contact.thickness,
+            ) {
+                if other.distance < p.contact.thickness {
+                    out.push(Penalty {
+                        vertex: i as u32,
+                        plane_point: other.point,
+                        normal: other.normal,
+                        stiffness,
+                    });
+                }
+            }
+        }
+    }
+
+    /// The friction of the step, lagged at `lag`: every vertex inside the contact thickness
+    /// there, with its normal force and tangent basis there. At the first lagging round `lag`
+    /// is the start of the step `xn` on the body's start surface; afterwards the converged
+    /// end of the step on the end surface. The reference point is always the one that moves
+    /// with the body point the vertex touched at `xn`.
+    #[allow(clippy::too_many_arguments)]
+    fn lag_friction(
+        &self,
+        xn: &[Vector3<f64>],
+        lag: &[Vector3<f64>],
+        at_start: bool,
+        body: Option<&BodyStep<'_>>,
+        p: &StepParams,
+        hint: &mut [u32],
+        out: &mut Vec<Friction>,
+    ) {
+        out.clear();
+        let Some(body) = body else {
+            return;
+        };
+        if p.contact.friction <= 0.0 {
+            return;
+        }
+        for (i, xi) in lag.iter().enumerate() {
+            let surface = if at_start { body.start } else { body.end };
+            let cp = surface.closest(body.topology, xi, hint[i]);
+            hint[i] = cp.triangle;
+            let gap = p.contact.thickness - cp.distance;
+            if gap <= 0.0 {
+                continue;
+            }
+            let touched = if at_start {
+                cp
+            } else {
+                body.start.closest(body.topology, &xn[i], cp.triangle)
+            };
+            let b_end = body
+                .end
+                .point(body.topology, touched.triangle, touched.barycentric);
+            out.push(Friction {
+                vertex: i as u32,
+                normal_force: p.contact_stiffness * self.vertex_area[i] * gap,
                 tangent: tangent_basis(&cp.normal),
-                friction_origin: xn[i] + (cp.point - b_start),
+                origin: xn[i] + (b_end - touched.point),
             });
         }
     }
 
-    /// How far the frozen contacts are from the ones re-queried at `x`: the largest change,
-    /// over all vertices, of the penetration into the contact thickness (which sets both the
-    /// penalty force and the friction's normal force), in m.
-    fn contact_drift(
-        &self,
-        x: &[Vector3<f64>],
-        body: Option<&BodyStep<'_>>,
-        p: &StepParams,
-        hint: &mut [u32],
-        frozen: &[VertexContact],
-    ) -> f64 {
-        let Some(body) = body else {
-            return 0.0;
+    /// The largest change of the lagged normal forces between two laggings, and the largest
+    /// lagged normal force after them, each as a penetration into the contact thickness (m):
+    /// a vertex's normal force over its penalty stiffness.
+    fn lag_change(&self, before: &[Friction], after: &[Friction], p: &StepParams) -> (f64, f64) {
+        let depth = |c: &Friction| {
+            c.normal_force / (p.contact_stiffness * self.vertex_area[c.vertex as usize])
         };
-        let d_hat = p.contact.thickness;
-        let mut next = frozen.iter().peekable();
-        let mut drift = 0.0f64;
-        for (i, xi) in x.iter().enumerate() {
-            let cp = body.end.closest(body.topology, xi, hint[i]);
-            hint[i] = cp.triangle;
-            let now = (d_hat - cp.distance).max(0.0);
-            let (plane, lagged) = match next.peek() {
-                Some(c) if c.vertex as usize == i => next.next().map_or((0.0, 0.0), |c| {
-                    let lagged = if c.stiffness > 0.0 {
-                        c.normal_force / c.stiffness
-                    } else {
-                        0.0
-                    };
-                    ((d_hat - c.distance(xi)).max(0.0), lagged)
-                }),
-                _ => (0.0, 0.0),
-            };
-            drift = drift.max((now - plane).abs()).max((now - lagged).abs());
+        let (mut a, mut b) = (before.iter().peekable(), after.iter().peekable());
+        let mut change = 0.0f64;
+        let largest = after.iter().map(depth).fold(0.0, f64::max);
+        loop {
+            match (a.peek(), b.peek()) {
+                (None, None) => return (change, largest),
+                (Some(x), Some(y)) if x.vertex == y.vertex => {
+                    change = change.max((depth(x) - depth(y)).abs());
+                    a.next();
+                    b.next();
+                }
+                (Some(x), Some(y)) if x.vertex < y.vertex => {
+                    change = change.max(depth(x));
+                    a.next();
+                }
+                (Some(x), None) => {
+                    change = change.max(depth(x));
+                    a.next();
+                }
+                (_, Some(y)) => {
+                    change = change.max(depth(y));
+                    b.next();
+                }
+            }
         }
-        drift
+    }
+
+    /// Newton iterations on the step's energy (friction lagged as given) from `x` until the
+    /// Newton step is below `tolerance`. Counts into `report`; whether it converged.
+    #[allow(clippy::too_many_arguments)]
+    fn newton(
+        &mut self,
+        x: &mut Vec<Vector3<f64>>,
+        xn: &[Vector3<f64>],
+        xhat: &[Vector3<f64>],
+        body: Option<&BodyStep<'_>>,
+        friction: &[Friction],
+        p: &StepParams,
+        tolerance: f64,
+        hint: &mut [u32],
+        s: &mut NewtonScratch<'_>,
+        report: &mut StepReport,
+    ) -> Result<bool, LinearFailure> {
+        let n = self.vertex_count;
+        let mut converged = false;
+        let mut stalled = 0u32;
+        let mut e0 = self.total_energy(x, xn, xhat, body, friction, p, hint, s.penalties);
+        while report.iterations < p.max_iterations {
+            report.iterations += 1;
+            self.assemble(x, xhat, s.penalties, friction, p, s.g);
+            for i in 0..n {
+                for k in 0..3 {
+                    s.rhs[3 * i + k] = -s.g[i][k];
+                }
+            }
+            self.system.factor_and_solve(s.rhs).map_err(LinearFailure)?;
+            report.linear_solves += 1;
+            let mut step_max = 0.0f64;
+            let mut step_vertex = 0usize;
+            let mut slope = 0.0;
+            for i in 0..n {
+                for k in 0..3 {
+                    let d = s.rhs[3 * i + k];
+                    if !d.is_finite() {
+                        return Err(LinearFailure("the Newton step is not finite".into()));
+                    }
+                    if d.abs() > step_max {
+                        step_vertex = i;
+                    }
+                    step_max = step_max.max(d.abs());
+                    slope += d * s.g[i][k];
+                }
+            }
+            report.final_step = step_max;
+            tracing::trace!(
+                iteration = report.iterations,
+                step_m = step_max,
+                vertex = step_vertex,
+                at = ?x[step_vertex].as_slice(),
+                contacts = s.penalties.len(),
+                friction = friction.len(),
+                "newton iteration"
+            );
+            if step_max <= tolerance {
+                for (xi, d) in x.iter_mut().zip(s.rhs.chunks_exact(3)) {
+                    *xi += Vector3::new(d[0], d[1], d[2]);
+                }
+                converged = true;
+                break;
+            }
+            // Backtracking line search on the incremental potential.
+            let mut alpha = 1.0;
+            let mut accepted = false;
+            let mut e = e0;
+            for _ in 0..30 {
+                for ((t, xi), d) in s.trial.iter_mut().zip(x.iter()).zip(s.rhs.chunks_exact(3)) {
+                    *t = xi + Vector3::new(d[0], d[1], d[2]) * alpha;
+                }
+                e = self.total_energy(
+                    s.trial,
+                    xn,
+                    xhat,
+                    body,
+                    friction,
+                    p,
+                    hint,
+                    s.trial_penalties,
+                );
+                if e <= e0 + 1e-4 * alpha * slope {
+                    accepted = true;
+                    break;
+                }
+                alpha *= 0.5;
+            }
+            tracing::trace!(alpha, accepted, "line search");
+            // Without a decrease even for tiny steps the energy is flat to rounding here: take
+            // the small step (it cannot hurt) and give up after a few in a row.
+            std::mem::swap(x, s.trial);
+            std::mem::swap(s.penalties, s.trial_penalties);
+            e0 = e;
+            if accepted {
+                stalled = 0;
+            } else {
+                stalled += 1;
+                if stalled >= 3 {
+                    break;
+                }
+            }
+        }
+        Ok(converged)
     }
 
     /// Advance `state` by one implicit Euler step against the body moving from `body.start` to
@@ -377,7 +567,7 @@ impl Model {
         body: Option<&BodyStep<'_>>,
         targets: Option<&[Vector3<f64>]>,
         p: &StepParams,
-        contacts: &mut Vec<VertexContact>,
+        friction: &mut Vec<Friction>,
     ) -> Result<StepReport, LinearFailure> {
         let n = self.vertex_count;
         let xn = state.x.clone();
@@ -395,119 +585,63 @@ impl Model {
         let mut g = vec![Vector3::zeros(); n];
         let mut rhs = vec![0.0; 3 * n];
         let mut trial = x.clone();
+        let mut penalties = Vec::new();
+        let mut trial_penalties = Vec::new();
         let mut report = StepReport::default();
-        let mut stalled = 0u32;
-        // Contacts (planes, normal forces, tangent bases) are re-queried at every iteration
-        // until the iterate is close, then frozen so that Newton converges on one energy; a
-        // converged frozen solve is accepted only if the contacts re-queried there agree with
-        // the frozen ones, otherwise they are refreshed and the iteration goes on.
-        let mut frozen = false;
-        while report.iterations < p.max_iterations {
-            report.iterations += 1;
-            if !frozen {
-                self.find_contacts(&x, &xn, body, p, &mut state.hint, contacts);
-            }
-            self.assemble(&x, &xhat, contacts, p, &mut g);
-            for i in 0..n {
-                for k in 0..3 {
-                    rhs[3 * i + k] = -g[i][k];
-                }
-            }
-            self.system
-                .factor_and_solve(&mut rhs)
-                .map_err(LinearFailure)?;
-            report.linear_solves += 1;
-            let mut step_max = 0.0f64;
-            let mut slope = 0.0;
-            for i in 0..n {
-                for k in 0..3 {
-                    let d = rhs[3 * i + k];
-                    if !d.is_finite() {
-                        return Err(LinearFailure("the Newton step is not finite".into()));
-                    }
-                    step_max = step_max.max(d.abs());
-                    slope += d * g[i][k];
-                }
-            }
-            report.final_step = step_max;
-            tracing::trace!(
-                iteration = report.iterations,
-                step_m = step_max,
-                frozen,
-                contacts = contacts.len(),
-                "newton iteration"
-            );
+        let mut relagged = Vec::new();
+        // Friction is lagged (IPC): the step is solved with the normal forces and tangents of
+        // the lag point, then lagged again at the solution and re-solved until the normal
+        // forces agree, so that a vertex that comes into contact during the step feels its
+        // friction in that step and not only from the next one.
+        self.lag_friction(&xn, &xn, true, body, p, &mut state.hint, friction);
+        for round in 0..MAX_LAGGING_ROUNDS {
             // Inside the stick zone of friction (|u| < ε) a step of the tolerance's size can
             // still be the whole sliding of a step: measure convergence against ε as well.
-            let sticking =
-                p.contact.friction > 0.0 && contacts.iter().any(|c| c.normal_force > 0.0);
-            let tolerance = if sticking {
-                p.tolerance.min(STICK_TOLERANCE * p.contact.epsilon)
-            } else {
+            let tolerance = if friction.is_empty() {
                 p.tolerance
-            };
-            if step_max <= tolerance {
-                for i in 0..n {
-                    x[i] += Vector3::new(rhs[3 * i], rhs[3 * i + 1], rhs[3 * i + 2]);
-                }
-                let drift = if frozen {
-                    self.contact_drift(&x, body, p, &mut state.hint, contacts)
-                } else {
-                    0.0
-                };
-                tracing::trace!(
-                    drift_m = drift,
-                    "contacts re-queried at the converged iterate"
-                );
-                if drift <= DRIFT_TOLERANCE.min(p.tolerance) {
-                    report.converged = true;
-                    break;
-                }
-                frozen = false;
-                continue;
-            }
-            if step_max <= FREEZE_STEP || report.iterations >= FREEZE_ITERATIONS {
-                frozen = true;
-            }
-            // Backtracking line search on the incremental potential (contacts held fixed).
-            let e0 = self.total_energy(&x, &xn, &xhat, contacts, p);
-            let mut alpha = 1.0;
-            let mut accepted = false;
-            for _ in 0..30 {
-                for i in 0..n {
-                    trial[i] =
-                        x[i] + Vector3::new(rhs[3 * i], rhs[3 * i + 1], rhs[3 * i + 2]) * alpha;
-                }
-                let e = self.total_energy(&trial, &xn, &xhat, contacts, p);
-                if e <= e0 + 1e-4 * alpha * slope {
-                    accepted = true;
-                    break;
-                }
-                alpha *= 0.5;
-            }
-            tracing::trace!(alpha, accepted, "line search");
-            if accepted {
-                std::mem::swap(&mut x, &mut trial);
-                stalled = 0;
             } else {
-                // No decrease even for tiny steps: the energy is flat to rounding here. Take
-                // the small step (it cannot hurt) and give up after a few in a row.
-                std::mem::swap(&mut x, &mut trial);
-                stalled += 1;
-                if stalled >= 3 {
-                    break;
-                }
+                p.tolerance.min(STICK_TOLERANCE * p.contact.epsilon)
+            };
+            let converged = self.newton(
+                &mut x,
+                &xn,
+                &xhat,
+                body,
+                friction,
+                p,
+                tolerance,
+                &mut state.hint,
+                &mut NewtonScratch {
+                    g: &mut g,
+                    rhs: &mut rhs,
+                    trial: &mut trial,
+                    penalties: &mut penalties,
+                    trial_penalties: &mut trial_penalties,
+                },
+                &mut report,
+            )?;
+            if !converged {
+                break;
             }
+            self.lag_friction(&xn, &x, false, body, p, &mut state.hint, &mut relagged);
+            let (change, largest) = self.lag_change(friction, &relagged, p);
+            tracing::trace!(
+                round,
+                change_m = change,
+                largest_m = largest,
+                "friction lagged again"
+            );
+            if change <= LAG_TOLERANCE * largest || round + 1 == MAX_LAGGING_ROUNDS {
+                report.converged = true;
+                break;
+            }
+            std::mem::swap(friction, &mut relagged);
         }
         // Deepest penetration at the end of the step.
-        self.find_contacts(&x, &xn, body, p, &mut state.hint, contacts);
-        report.max_penetration = contacts
+        self.find_penalties(&x, body, p, &mut state.hint, &mut penalties);
+        report.max_penetration = penalties
             .iter()
-            .map(|c| {
-                (c.plane_point - x[c.vertex as usize])
-                    .dot(&c.normal)
-                    .max(0.0)
-            })
+            .map(|c| (-c.distance(&x[c.vertex as usize])).max(0.0))
             .fold(0.0, f64::max);
         for i in 0..n {
             state.v[i] = (x[i] - xn[i]) / p.h;

@@ -4,7 +4,7 @@
 use nalgebra::Vector3;
 
 use super::bending::BendingElement;
-use super::contact::{ContactParams, VertexContact};
+use super::contact::{ContactParams, Friction};
 use super::integrator::{BodyStep, Model, State, StepParams, StepReport};
 use super::orthotropic::{MembraneElement, Stiffness};
 use super::surface::{Surface, SurfaceTopology};
@@ -437,7 +437,6 @@ pub fn run(
             friction: settings.friction,
             epsilon: 0.0,
         },
-        contact_margin: (10.0 * settings.contact_thickness_mm).max(10.0) * MM,
         tolerance: settings.newton_tolerance_mm * MM,
         max_iterations: settings.max_newton_iterations,
     };
@@ -454,7 +453,7 @@ pub fn run(
         hint,
     };
     let mut stats = SimStats::default();
-    let mut contacts: Vec<VertexContact> = Vec::new();
+    let mut contacts: Vec<Friction> = Vec::new();
     let record_step =
         |report: &StepReport, step: u64, time_s: f64, settle: bool, stats: &mut SimStats| {
             if settle {

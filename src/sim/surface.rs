@@ -215,8 +215,56 @@ impl Surface {
         } else {
             0
         };
-        let (mut best_t, mut best) = (hint, self.closest_on_triangle(topology, hint, q));
-        let mut best_d2 = (best.0 - q).norm_squared();
+        let first = self.closest_on_triangle(topology, hint, q);
+        let d2 = (first.0 - q).norm_squared();
+        let (t, best) = self.search(topology, q, (hint, first), d2, |_| true);
+        self.answer(topology, q, t, best)
+    }
+
+    /// The closest point to `q` within `reach` among the triangles whose face normal makes an
+    /// angle of more than arccos(`cos_limit`) with `normal`: the other side of a crease (the
+    /// back of a bent knee), whose wall the first closest point does not see.
+    pub fn closest_facing(
+        &self,
+        topology: &SurfaceTopology,
+        q: &Vector3<f64>,
+        normal: &Vector3<f64>,
+        cos_limit: f64,
+        reach: f64,
+    ) -> Option<ClosestPoint> {
+        let none = (Vector3::zeros(), [0.0; 3], Feature::Face);
+        let (t, best) = self.search(topology, q, (u32::MAX, none), reach * reach, |t| {
+            self.face_normals[t as usize].dot(normal) < cos_limit
+        });
+        if t == u32::MAX {
+            return None;
+        }
+        // A wall faces `q` only from the front of its face (the pseudo-normal of an edge or
+        // corner would mix in the neighbours the filter left out).
+        let (point, barycentric, _) = best;
+        let offset = q - point;
+        let dist = offset.norm();
+        let face = self.face_normals[t as usize];
+        (offset.dot(&face) > 0.0 && dist > 1e-12).then(|| ClosestPoint {
+            triangle: t,
+            barycentric,
+            point,
+            distance: dist,
+            normal: offset / dist,
+        })
+    }
+
+    /// Branch-and-bound over the BVH for the closest point of an accepted triangle nearer than
+    /// `best_d2`, starting from the candidate `start`.
+    fn search(
+        &self,
+        topology: &SurfaceTopology,
+        q: &Vector3<f64>,
+        start: (u32, (Vector3<f64>, [f64; 3], Feature)),
+        mut best_d2: f64,
+        accept: impl Fn(u32) -> bool,
+    ) -> (u32, (Vector3<f64>, [f64; 3], Feature)) {
+        let (mut best_t, mut best) = start;
         let mut stack: Vec<u32> = Vec::with_capacity(64);
         stack.push(0);
         while let Some(n) = stack.pop() {
@@ -227,6 +275,9 @@ impl Surface {
             let node = topology.nodes[n as usize];
             if node.count > 0 {
                 for &t in &topology.order[node.start as usize..(node.start + node.count) as usize] {
+                    if !accept(t) {
+                        continue;
+                    }
                     let c = self.closest_on_triangle(topology, t, q);
                     let d2 = (c.0 - q).norm_squared();
                     if d2 < best_d2 || (d2 == best_d2 && t < best_t) {
@@ -251,6 +302,17 @@ impl Surface {
                 }
             }
         }
+        (best_t, best)
+    }
+
+    /// The signed distance and contact normal of the closest point `best` on triangle `best_t`.
+    fn answer(
+        &self,
+        topology: &SurfaceTopology,
+        q: &Vector3<f64>,
+        best_t: u32,
+        best: (Vector3<f64>, [f64; 3], Feature),
+    ) -> ClosestPoint {
         let (point, bary, feature) = best;
         let pseudo = self.pseudo_normal(topology, best_t, feature);
         let offset = q - point;

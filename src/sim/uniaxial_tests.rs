@@ -73,7 +73,6 @@ fn pull(course: Vector3<f64>, eps: f64, m: Membrane) -> Measured {
             friction: 0.0,
             epsilon: 1e-6,
         },
-        contact_margin: 0.0,
         tolerance: 1e-11,
         max_iterations: 50,
     };
