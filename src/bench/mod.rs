@@ -6,6 +6,8 @@
 //! Benchmarks sit at the edge of the crate, beside the CLI: they may use every module, read the
 //! clock and write files, which the pipeline modules they measure never do.
 
+pub mod field;
+pub mod gdist;
 pub mod pipeline;
 pub mod serial;
 pub mod simulate;

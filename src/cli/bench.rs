@@ -17,6 +17,8 @@ pub enum Case {
     Tiling(crate::bench::tiling::Args),
     /// Host response time (reqLine → cnfLine) over a pseudo-terminal against the mock machine.
     Serial(crate::bench::serial::Args),
+    /// The geodesic field on 20k- and 280k-triangle garments (wall and CPU seconds, windows).
+    Field(crate::bench::field::Args),
     /// One cloth-simulation cycle at the paper's leggings scale (~16k triangles, 72 poses) and
     /// at ~3k triangles: seconds, Newton iterations, linear solves.
     Simulate(crate::bench::simulate::Args),
@@ -27,6 +29,7 @@ pub fn run(args: Args) -> miette::Result<()> {
         Case::Pipeline(a) => crate::bench::pipeline::run(a),
         Case::Tiling(a) => crate::bench::tiling::run(a),
         Case::Serial(a) => crate::bench::serial::run(a),
+        Case::Field(a) => crate::bench::field::run(a),
         Case::Simulate(a) => crate::bench::simulate::run(a),
     }
 }

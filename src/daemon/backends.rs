@@ -11,6 +11,7 @@ use std::time::Duration;
 use futures::future::BoxFuture;
 use tokio::sync::{broadcast, mpsc};
 
+use crate::machine::brother::board::BoardOptions;
 use crate::machine::brother::session::{run_job, KnitJob, KnitOutcome, Timeouts};
 use crate::machine::brother::stream_file::read_needle_stream;
 use crate::machine::brother::{run_assist, DriverError};
@@ -37,6 +38,8 @@ pub const ASSIST_PORT: &str = "assist";
 /// How long the mock machine may take to bring its carriage across a turn mark before the
 /// session stops (the job becomes interrupted and can be resumed).
 pub const MOCK_CARRIAGE_TIMEOUT: Duration = Duration::from_secs(10);
+/// Boot time of the built-in mock after its DTR reset.
+const MOCK_BOOT: Duration = Duration::from_millis(100);
 
 /// The backends of this build: planning in `knitd plan-worker` children of this executable
 /// with the configured limits and site configuration, knitting on Brother machines.
@@ -165,6 +168,8 @@ impl Knitter for BrotherKnitter {
                     cursor_path: request.cursor_path,
                     auto_confirm: request.auto_confirm,
                     timeouts: Timeouts::default(),
+                    // No board: nothing to reset.
+                    board: BoardOptions::default(),
                 };
                 return outcome(run_assist(job, commands, events).await);
             }
@@ -172,6 +177,7 @@ impl Knitter for BrotherKnitter {
             let mock = if request.machine.port == MOCK_PORT {
                 let config = MockConfig {
                     speed: request.machine.mock_speed,
+                    boot: MOCK_BOOT,
                     ..MockConfig::default()
                 };
                 Some(MockMachine::start(config).map_err(|e| e.to_string())?)
@@ -183,10 +189,13 @@ impl Knitter for BrotherKnitter {
                 None => request.machine.port.clone(),
             };
             let mut timeouts = Timeouts::default();
+            let mut board = request.machine.board();
             if mock.is_some() {
                 // The mock moves its own carriage within milliseconds; a person at a real
                 // machine may take as long as they need.
                 timeouts.carriage = Some(MOCK_CARRIAGE_TIMEOUT);
+                // The built-in mock boots quickly after its DTR reset.
+                board.boot = MOCK_BOOT + Duration::from_millis(50);
             }
             let job = KnitJob {
                 job_id: request.job_id,
@@ -194,6 +203,7 @@ impl Knitter for BrotherKnitter {
                 cursor_path: request.cursor_path,
                 auto_confirm: request.auto_confirm,
                 timeouts,
+                board,
             };
             let result = run_job(&port, job, commands, events).await;
             drop(mock);

@@ -23,7 +23,7 @@ struct Plan {
 fn plan(shape: Shape, source: FieldSource, s_w: f64, s_h: f64, diffusion: bool) -> Plan {
     let input = shape.build().expect("shape builds");
     let shape_name = shape.name();
-    let field = prepare_field(&input, &source, s_w).expect("field");
+    let field = prepare_field(&input, &source, s_w, &NoProgress).expect("field");
     let curves = wale_curves(&field.mesh, &field.distance, s_w, s_h)
         .unwrap_or_else(|e| panic!("wale curves of {shape_name} at {s_w} × {s_h}: {e:?}"));
     let mut params = StitchParams::new(s_w, s_h);
@@ -162,7 +162,29 @@ fn triple_peak_point_source() {
         true,
     );
     check_knittable(&p);
-    // This design exercises the Appendix A operators (the checks above cover their output).
+    assert!(p.report.boundary_apex_pairs_to_quads > 0, "{:?}", p.report);
+}
+
+#[test]
+fn triple_peak_plane_source_exercises_the_appendix_a_operators() {
+    // With the exact field the corner point needs no support stitches any more (the old field's
+    // errors made it); a plane through the peaks does.
+    let p = plan(
+        Shape::TriplePeak(TriplePeak {
+            size_mm: 160.0,
+            height_mm: 50.0,
+            edge_mm: 4.0,
+        }),
+        FieldSource::Plane {
+            point: Vector3::zeros(),
+            normal: Vector3::new(1.0, 0.3, 0.0),
+        },
+        3.0,
+        2.0,
+        true,
+    );
+    check_knittable(&p);
+    // The checks above cover the operators' output.
     assert!(p.report.supports > 0, "{:?}", p.report);
     assert!(p.report.boundary_apex_pairs_to_quads > 0, "{:?}", p.report);
 }

@@ -339,6 +339,20 @@ mod tests {
     use proptest::prelude::*;
 
     #[test]
+    fn firmware_text_is_printed_without_control_characters() {
+        // A suffix that would clear the operator's terminal and ring its bell.
+        let mut payload = vec![id::CNF_INFO, 255, 1, 2, 3];
+        payload.extend_from_slice(b"\x1b[2J\x07ok");
+        payload.push(0);
+        let Ok(DeviceMessage::CnfInfo { api, suffix, .. }) = DeviceMessage::decode(&payload) else {
+            panic!("cnfInfo decodes");
+        };
+        assert_eq!(api, 255);
+        // What the session prints of it.
+        assert_eq!(crate::text::printable(&suffix), "\\u{1b}[2J\\u{7}ok");
+    }
+
+    #[test]
     fn crc_check_value() {
         assert_eq!(crc8(b"123456789"), 0xA1);
     }
