@@ -423,6 +423,7 @@ fn event_job(ev: &DaemonEvent) -> &str {
     match ev {
         DaemonEvent::Job { job_id, .. }
         | DaemonEvent::Knit { job_id, .. }
+        | DaemonEvent::Progress { job_id, .. }
         | DaemonEvent::Delivery { job_id, .. } => job_id,
     }
 }
@@ -431,6 +432,7 @@ fn event_name(ev: &DaemonEvent) -> &'static str {
     match ev {
         DaemonEvent::Job { .. } => "job",
         DaemonEvent::Knit { .. } => "knit",
+        DaemonEvent::Progress { .. } => "progress",
         DaemonEvent::Delivery { .. } => "delivery",
     }
 }

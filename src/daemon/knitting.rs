@@ -72,6 +72,15 @@ pub enum DaemonEvent {
         machine: String,
         event: KnitEvent,
     },
+    /// Planning progress of a job: the stage it is in (e.g. "simulate iteration 2 of at most
+    /// 12" of the inverse design) and how far (e.g. poses simulated of the motion's). Sent when
+    /// a stage starts and then at most four times a second.
+    Progress {
+        job_id: String,
+        stage: String,
+        done: u64,
+        total: u64,
+    },
     /// A DAT file reached the share (or failed to, and waits in the spool).
     Delivery {
         job_id: String,

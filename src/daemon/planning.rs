@@ -12,7 +12,10 @@ use std::time::{Duration, Instant};
 
 use crate::progress::Progress;
 
+use tokio::sync::broadcast;
+
 use super::error::DaemonError;
+use super::knitting::DaemonEvent;
 use super::spool;
 use super::store::{Job, JobState, Store};
 use crate::text::bounded;
@@ -132,6 +135,9 @@ pub struct StoreProgress {
     job_id: String,
     last_write: Mutex<Option<Instant>>,
     cancels: Arc<PlanningCancels>,
+    /// The stage now, for the progress events.
+    stage: Mutex<(String, u64)>,
+    events: Option<broadcast::Sender<DaemonEvent>>,
 }
 
 impl StoreProgress {
@@ -143,6 +149,27 @@ impl StoreProgress {
             job_id: job_id.to_string(),
             last_write: Mutex::new(None),
             cancels,
+            stage: Mutex::new((String::new(), 0)),
+            events: None,
+        }
+    }
+
+    /// Also sends the progress as [`DaemonEvent::Progress`] on the daemon's event stream.
+    pub fn with_events(mut self, events: broadcast::Sender<DaemonEvent>) -> StoreProgress {
+        self.events = Some(events);
+        self
+    }
+
+    fn publish(&self, done: u64) {
+        if let Some(events) = &self.events {
+            let (stage, total) = self.stage.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            // No subscriber is not an error.
+            let _ = events.send(DaemonEvent::Progress {
+                job_id: self.job_id.clone(),
+                stage,
+                done,
+                total,
+            });
         }
     }
 
@@ -158,6 +185,8 @@ impl Progress for StoreProgress {
         tracing::info!(job = %self.job_id, stage = name, total, "stage started");
         self.log_err(self.store.set_stage(&self.job_id, name, 0, total));
         *self.last_write.lock().unwrap_or_else(|p| p.into_inner()) = Some(Instant::now());
+        *self.stage.lock().unwrap_or_else(|p| p.into_inner()) = (name.to_string(), total);
+        self.publish(0);
     }
 
     fn advance(&self, done: u64) {
@@ -168,6 +197,7 @@ impl Progress for StoreProgress {
         *last = Some(Instant::now());
         drop(last);
         self.log_err(self.store.set_stage_done(&self.job_id, done));
+        self.publish(done);
     }
 
     fn finish_stage(&self, name: &str, seconds: f64) {
@@ -212,6 +242,7 @@ pub fn run_planning(
     store: &Arc<Store>,
     dirs: &PlanningDirs,
     cancels: &Arc<PlanningCancels>,
+    events: Option<broadcast::Sender<DaemonEvent>>,
 ) -> Result<(), DaemonError> {
     let scratch = scratch_dir(&job.out_dir);
     if scratch.exists() {
@@ -220,7 +251,10 @@ pub fn run_planning(
     }
     fs::create_dir_all(&scratch)
         .map_err(|e| DaemonError::io("create the scratch folder", &scratch, e))?;
-    let progress = StoreProgress::new(Arc::clone(store), &job.id, Arc::clone(cancels));
+    let mut progress = StoreProgress::new(Arc::clone(store), &job.id, Arc::clone(cancels));
+    if let Some(events) = events {
+        progress = progress.with_events(events);
+    }
     let started = Instant::now();
     let design_before = super::fsutil::fingerprint(&job.design_dir).ok();
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -544,6 +578,7 @@ mod tests {
             &store,
             &dirs,
             &Default::default(),
+            None,
         )
         .unwrap();
         let job = store.job(&job.id).unwrap();
@@ -566,6 +601,7 @@ mod tests {
             &store,
             &dirs,
             &Default::default(),
+            None,
         )
         .unwrap();
         let failed = tmp.path().join("failed/vest");
@@ -607,6 +643,7 @@ mod tests {
             &store,
             &dirs,
             &Default::default(),
+            None,
         )
         .unwrap();
         let text = fs::read_to_string(tmp.path().join("failed/vest/error.txt")).unwrap();

@@ -386,8 +386,14 @@ impl MainLoop {
                 let _permit = permit;
                 let span = tracing::info_span!("plan", job = %job.id);
                 let _guard = span.enter();
-                let result =
-                    planning::run_planning(&job, planner.as_ref(), &store, &dirs, &cancels);
+                let result = planning::run_planning(
+                    &job,
+                    planner.as_ref(),
+                    &store,
+                    &dirs,
+                    &cancels,
+                    Some(events.clone()),
+                );
                 let mut backoff = backoff.lock().unwrap_or_else(|p| p.into_inner());
                 match result {
                     Ok(()) => backoff.succeeded(),

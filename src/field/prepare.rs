@@ -320,11 +320,20 @@ mod tests {
         let advances = Advances::default();
         let source = FieldSource::Point(Vector3::new(120.0, 0.0, 0.0));
         let prepared = prepare_field(&mesh, &source, 3.0, &advances).expect("prepared");
-        assert!(prepared.cuts.is_empty(), "one propagation, so one run of the bar");
+        assert!(
+            prepared.cuts.is_empty(),
+            "one propagation, so one run of the bar"
+        );
         let seen = advances.0.into_inner().unwrap();
         assert_eq!(seen.first(), Some(&0), "the bar starts at 0");
-        assert!(seen.len() > 3, "the bar moves during the propagation: {seen:?}");
-        assert!(seen.windows(2).all(|w| w[0] <= w[1]), "it never goes back: {seen:?}");
+        assert!(
+            seen.len() > 3,
+            "the bar moves during the propagation: {seen:?}"
+        );
+        assert!(
+            seen.windows(2).all(|w| w[0] <= w[1]),
+            "it never goes back: {seen:?}"
+        );
         let last = *seen.last().unwrap();
         assert!(last <= n && last > n / 2, "{last} of {n} vertices");
     }

@@ -1189,6 +1189,103 @@ mod full {
         assert_eq!(states.iter().filter(|s| *s == "failed").count(), bad.len());
     }
 
+    /// The daemon plans a design with `[elastic]` by simulation and says which simulation and
+    /// which pose it is at, in the job's progress and as `progress` events on the event stream;
+    /// a job cancelled while it is being simulated stops there: nothing is published, its
+    /// scratch folder goes and the design is kept in failed/ as cancelled.
+    #[test]
+    fn an_elastic_design_shows_its_simulation_and_can_be_cancelled_while_simulating() {
+        use std::io::{BufRead, BufReader};
+        use std::process::Stdio;
+        let test_dir = crate::util::TestDir::new("elastic_cancel");
+        let dir = test_dir.path();
+        let config = write_config(dir, "");
+        let serve = Serve::start(&config);
+        // Follow the event stream from before the design arrives.
+        let mut follow = crate::util::knitd()
+            .arg("ctl")
+            .arg("--config")
+            .arg(&config)
+            .args(["--json", "events"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let stdout = follow.stdout.take().unwrap();
+        let (lines, events) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if lines.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        // A leg tube whose levels are chosen by simulating a squat of 12 poses.
+        let poses = 12;
+        drop_design(
+            &dir.join("inbox"),
+            "leggings",
+            &format!(
+                "name = \"leggings\"\n\
+                 [garment]\nshape = \"fitted\"\ntop_mm = -60.0\nbottom_mm = -640.0\nedge_mm = 24.0\ncut = \"auto\"\n\
+                 [knitting]\nstitch_width_mm = 3.2\nstitch_height_mm = 2.0\n\
+                 [knitting.source]\nplane = {{ point = [0.0, 0.0, -640.0], normal = [0.0, 0.0, 1.0] }}\n\
+                 [elastic]\nmax_sliding_mm = 15.0\nease_mm = -1.0\n\
+                 [elastic.body]\nbuiltin = \"leg-squat\"\nposes = {poses}\nknee_flexion_deg = 60.0\n"
+            ),
+        );
+        let deadline = Instant::now() + PATIENCE;
+        let event = loop {
+            let line = events
+                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+                .expect("a progress event of a simulation");
+            let event: serde_json::Value = serde_json::from_str(&line).unwrap_or_default();
+            if event["type"] == "progress"
+                && event["stage"]
+                    .as_str()
+                    .is_some_and(|s| s.starts_with("simulate "))
+            {
+                break event;
+            }
+        };
+        assert_eq!(event["total"].as_u64(), Some(poses), "{event}");
+        assert!(event["done"].as_u64().unwrap() <= poses, "{event}");
+        let id = event["job_id"].as_str().unwrap().to_string();
+        let job = eventually("the job's stage is a simulation", || {
+            let job = find(&serve, &id);
+            job["stage"]
+                .as_str()
+                .is_some_and(|s| s.starts_with("simulate "))
+                .then_some(job)
+        });
+        let stage = job["stage"].as_str().unwrap();
+        assert!(
+            stage == "simulate all-firm"
+                || stage == "simulate all-soft"
+                || stage.starts_with("simulate iteration "),
+            "{stage}"
+        );
+        assert_eq!(job["stage_total"].as_u64(), Some(poses), "{job}");
+        assert_eq!(state_of(&job), "planning");
+        assert!(serve.ctl_ok(&["cancel", &id]).is_some());
+        let job = eventually("cancelled", || {
+            let job = find(&serve, &id);
+            (state_of(&job) == "cancelled").then_some(job)
+        });
+        // Nothing published; the scratch folder goes; the design is kept in failed/.
+        eventually("scratch removed", || {
+            let left: Vec<_> = fs::read_dir(dir.join("output"))
+                .map(|d| d.flatten().collect())
+                .unwrap_or_default();
+            left.is_empty().then_some(())
+        });
+        assert!(job["failed_dir"].is_string(), "{job}");
+        assert!(dir.join("failed/leggings/design.toml").exists());
+        assert_eq!(state_of(&find(&serve, &id)), "cancelled");
+        let _ = follow.kill();
+        let _ = follow.wait();
+    }
+
     fn copy_tree(from: &Path, to: &Path) {
         fs::create_dir_all(to).unwrap();
         for e in fs::read_dir(from).unwrap() {

@@ -228,6 +228,19 @@ knitd_test!(a_fitted_leg_loads_with_its_body, |dir| {
         }
     }
     assert!(e.fixed_levels.iter().all(Option::is_none));
+    // A negative ease knits the tube smaller than the leg: its stress-free shape lies inside
+    // the contact surface (here 1 mm − 3 mm = 2 mm inside the skin).
+    write(
+        dir,
+        LEG,
+        &elastic("builtin = \"leg-squat\"", "ease_mm = -3.0"),
+        None,
+    );
+    let d = design::load(dir).unwrap();
+    for p in &d.worn.positions {
+        let r = (p.x * p.x + p.y * p.y).sqrt();
+        assert!((r - limb.radius_at(p.z) + 2.0).abs() < 1e-9);
+    }
 });
 
 knitd_test!(bad_elastic_keys_are_refused_naming_the_key, |dir| {
@@ -240,6 +253,9 @@ knitd_test!(bad_elastic_keys_are_refused_naming_the_key, |dir| {
             "elastic.contact_thickness_mm",
         ),
         (squat, "ease_mm = nan", "elastic.ease_mm"),
+        (squat, "ease_mm = -60.0", "elastic.ease_mm"),
+        // Within the key's bounds, but more than half the calf's radius inside the skin.
+        (squat, "ease_mm = -30.0", "garment"),
         (squat, "steps_per_pose = 0", "elastic.steps_per_pose"),
         (squat, "max_iterations = 1000", "elastic.max_iterations"),
         (
