@@ -2,8 +2,8 @@
 //! jacquard, one pass per yarn per course).
 //!
 //! Conventions of the programs written here (see `docs/machine-outputs.md`):
-//! - wale `w` of the knitting map is front-bed needle `f(w+1)` (needle 0 stays free for the DAT
-//!   stopping mark); `;;Position: Center` asks the back-end to centre the work on the bed;
+//! - wale `w` of the knitting map is front-bed needle `f(w+2)` (needles 0 and 1 stay free: the
+//!   DAT stopping mark, kicks at the left edge); `;;Position: Center` asks the back-end to centre the work on the bed;
 //! - the firm and soft yarns each have a carrier (`[machine.vbed]` of the profile), and each
 //!   yarn its stitch number (`x-stitch-number` before its passes);
 //! - the start, on the first course's needles: the waste carrier comes in on the hook, casts on
@@ -16,11 +16,17 @@
 //!   when the program needs the hook free sooner (another carrier comes in, a pass would reach
 //!   the hook, the yarn leaves), it is released early, never before the yarn has knitted
 //!   [`MIN_LOOPS_BEFORE_RELEASE`] loops: a map that would need that is refused;
-//! - each course: one pass per carrier (firm first; carriers coming in go last, the one with
-//!   more stitches first) in the course's direction over that
+//! - each course: one pass per carrier (carriers coming in go last, the one with more stitches
+//!   first; otherwise the order that sweeps fewer parked carriers, firm first when equal) in
+//!   the course's direction over that
 //!   carrier's stitches only (the other carrier's needles are passed without an operation); a
 //!   needle that never held a loop gets a tuck instead of a knit; a carrier on the wrong side
 //!   of its first needle gets a kickback (a miss the other way, a pass of its own) first;
+//! - short-row turns: a tuck on the held needle beyond the course's start (`tuck_at_turns`);
+//!   new needles get alternate-needle tucks; `x-presser-mode on` while loops are held or new
+//!   loops are made (off while a yarn is on the hook); a carrier parked where another carrier's
+//!   pass acts is kicked out of the way first (the DAT's model: a carrier stops one needle
+//!   beyond its last operation);
 //! - a carrier entering after the start (a new yarn region) comes in with `inhook` (the
 //!   yarn-inserting hook must start leftward: a rightward first pass is preceded by leftward
 //!   tucks); it leaves with `outhook` at the end of its yarn region;
@@ -28,17 +34,23 @@
 //!   carrier) over every live needle, `outhook` of the waste carrier, then every needle is
 //!   dropped: the waste holds the last course until it is bound off or linked by hand.
 
+use super::validate::parked_slot;
 use super::{KnitoutError, KnitoutProgram, Line, Needle, NeedleOpKind, YarnOp};
-use crate::knitmap::{Direction, KnittingMap, Yarn};
+use crate::knitmap::{CourseRun, Direction, KnittingMap, Yarn};
 use crate::machine::profile::{MachineProfile, VBedSettings, MIN_LOOPS_BEFORE_RELEASE};
 use crate::machine::stream::{course_yarns, long_float};
 
 // ---------------------------------------------------------------------------------------------
 
+/// The knitout needle of wale 0: needle 0 stays free (the DAT's stopping mark left of a
+/// course on needle 1) and needle 1 too, where a carrier parked at the left edge of the work
+/// is kicked or kicked back to.
+pub const FIRST_WALE_NEEDLE: i32 = 2;
+
 /// The knitout needle of wale `w`.
 pub fn wale_needle(wale: u32) -> i32 {
     // Wales fit the bed (checked), and beds have at most u16::MAX needles.
-    wale as i32 + 1
+    wale as i32 + FIRST_WALE_NEEDLE
 }
 
 /// Writes the knitting map as a knitout program for the V-bed `profile` with carriers from
@@ -49,100 +61,195 @@ pub fn from_map(
     vbed: &VBedSettings,
 ) -> Result<KnitoutProgram, KnitoutError> {
     let mut yarns = course_yarns(map)?;
-    let absorbed = absorb_unholdable_pieces(map, &mut yarns);
-    if map.wales + 2 > u32::from(profile.needle_count) {
+    let mut notes = absorb_unholdable_pieces(map, &mut yarns);
+    // Free needles 0 and 1 on the left, one on the right.
+    if map.wales + FIRST_WALE_NEEDLE as u32 + 1 > u32::from(profile.needle_count) {
         return Err(KnitoutError::MapTooWide {
             machine: profile.name.clone(),
             map_wales: map.wales,
             bed_needles: profile.needle_count,
         });
     }
+    // A yarn that came in for a short run of its region and must let go of the hook before it
+    // has knitted enough loops to hold (another yarn of the run needs the hook, or reaches
+    // it) is knitted with the run's other yarn, and the program written again. Each round
+    // takes one yarn out of one run, so this ends.
+    loop {
+        let (result, short) = write(map, profile, vbed, &yarns, &notes);
+        match (result, short) {
+            (Ok(program), _) => return Ok(program),
+            (Err(e), Some((carrier, since))) => {
+                let yarn = [Yarn::Firm, Yarn::Soft]
+                    .into_iter()
+                    .find(|&y| vbed.carrier(y) == carrier);
+                match yarn.and_then(|y| absorb_run_yarn(map, &mut yarns, since, y)) {
+                    Some(note) => notes.push(note),
+                    None => return Err(e),
+                }
+            }
+            (Err(e), None) => return Err(e),
+        }
+    }
+}
+
+/// One attempt at the program with the yarns `yarns` per course; on a yarn piece too short
+/// for its hook to let go of, also the carrier and the map course where it came in.
+fn write(
+    map: &KnittingMap,
+    profile: &MachineProfile,
+    vbed: &VBedSettings,
+    yarns: &[Vec<Yarn>],
+    notes: &[String],
+) -> (Result<KnitoutProgram, KnitoutError>, Option<(u8, u32)>) {
     let mut w = Writer {
         lines: Vec::new(),
         vbed,
-        live: vec![false; map.wales as usize + 2],
+        live: vec![false; map.wales as usize + FIRST_WALE_NEEDLE as usize + 1],
         active: Vec::new(),
         hooked: None,
         hook_knits: 0,
         hook_slot: None,
         stitch: None,
+        presser: false,
         position: Default::default(),
+        parked: Default::default(),
         course: None,
+        hooked_since: None,
+        short_piece: None,
+        region: map.course_order[0].yarn_region,
+        loop_region: vec![None; map.wales as usize + FIRST_WALE_NEEDLE as usize + 1],
+        max_float: profile.max_float,
+        max_needle: i32::from(profile.needle_count) - 1,
     };
-    w.headers();
-    for note in absorbed {
-        w.comment(note);
-    }
-    let first = map.course_order[0];
-    let section: Vec<i32> = (first.first_wale..=first.last_wale)
-        .map(wale_needle)
-        .collect();
-    w.start(&section, &first_passes(map, &yarns, vbed))?;
-    let mut region = first.yarn_region;
-    for run in &map.course_order {
-        if run.yarn_region != region {
+    let result = w.program(map, profile, yarns, notes);
+    let short = w.short_piece;
+    (result.map(|()| KnitoutProgram { lines: w.lines }), short)
+}
+
+impl Writer<'_> {
+    /// Writes the whole program into `self.lines`.
+    fn program(
+        &mut self,
+        map: &KnittingMap,
+        profile: &MachineProfile,
+        yarns: &[Vec<Yarn>],
+        notes: &[String],
+    ) -> Result<(), KnitoutError> {
+        let w = self;
+        let vbed = w.vbed;
+        w.headers();
+        for note in notes {
+            w.comment(note.clone());
+        }
+        let first = map.course_order[0];
+        let section: Vec<i32> = (first.first_wale..=first.last_wale)
+            .map(wale_needle)
+            .collect();
+        w.start(&section, &first_passes(map, yarns, vbed))?;
+        let mut region = first.yarn_region;
+        for run in &map.course_order {
+            if run.yarn_region != region {
+                w.comment(format!(
+                    " yarn region {}: the yarns of region {region} leave",
+                    run.yarn_region
+                ));
+                w.take_out_all()?;
+                region = run.yarn_region;
+                w.region = region;
+            }
+            let course_yarns = &yarns[run.course as usize];
+            if let Some(f) = long_float(course_yarns, profile.max_float) {
+                return Err(KnitoutError::FloatTooLong {
+                    machine: profile.name.clone(),
+                    course: run.course,
+                    carrier: vbed.carrier(f.yarn),
+                    yarn: f.yarn.name().to_string(),
+                    from_needle: wale_needle(run.first_wale) + f.start as i32,
+                    length: f.length,
+                    max: profile.max_float,
+                });
+            }
+            w.course = Some(run.course);
             w.comment(format!(
-                " yarn region {}: the yarns of region {region} leave",
+                " course {} ({} wales {}..={}, yarn region {})",
+                run.course,
+                run.direction.symbol(),
+                run.first_wale,
+                run.last_wale,
                 run.yarn_region
             ));
-            w.take_out_all()?;
-            region = run.yarn_region;
+            let (lo, hi) = (wale_needle(run.first_wale), wale_needle(run.last_wale));
+            // A short-row turn: the needle beyond the course's start holds a loop of this yarn
+            // region that the course does not knit. A tuck on it closes the hole the turn would
+            // leave between the held loop and the course's first stitch.
+            let beyond_start = match run.direction {
+                Direction::Right => lo - 1,
+                Direction::Left => hi + 1,
+            };
+            let turn_tuck = (vbed.tuck_at_turns
+                && w.loop_region.get(beyond_start as usize).copied().flatten()
+                    == Some(run.yarn_region))
+            .then_some(beyond_start);
+            // Loops held outside the course: the fabric presser holds the work down.
+            let held = (0..w.live.len() as i32).any(|n| w.live[n as usize] && (n < lo || n > hi));
+            // Each yarn's pass over the course (see `CoursePass`).
+            let mut passes: Vec<CoursePass> = Vec::new();
+            for yarn in pass_order(course_yarns, |y| w.active.contains(&vbed.carrier(y))) {
+                let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
+                    .zip(course_yarns)
+                    .map(|(wale, &y)| (wale_needle(wale), y == yarn))
+                    .collect();
+                if run.direction == Direction::Left {
+                    own.reverse();
+                }
+                let (Some(first), Some(last)) =
+                    (own.iter().position(|o| o.1), own.iter().rposition(|o| o.1))
+                else {
+                    continue;
+                };
+                let tuck = if first == 0 { turn_tuck } else { None };
+                passes.push(CoursePass {
+                    carrier: vbed.carrier(yarn),
+                    ops: own[first..=last].to_vec(),
+                    turn_tuck: tuck,
+                });
+            }
+            // With both carriers in, take the order whose passes sweep over fewer parked carriers
+            // (each one is a kick); the order of the stitches of one needle does not change.
+            if passes.len() == 2 && passes.iter().all(|p| w.active.contains(&p.carrier)) {
+                let sweeps = |order: &[&CoursePass]| {
+                    w.predicted_sweeps(
+                        run.direction,
+                        order
+                            .iter()
+                            .map(|p| (p.carrier, reach(&p.ops, p.turn_tuck))),
+                    )
+                };
+                let (first, second) = (&passes[0], &passes[1]);
+                if sweeps(&[second, first]) < sweeps(&[first, second]) {
+                    passes.swap(0, 1);
+                }
+            }
+            for p in passes {
+                w.carrier_pass(p.carrier, run.direction, &p.ops, p.turn_tuck, held)?;
+            }
         }
-        let course_yarns = &yarns[run.course as usize];
-        if let Some(f) = long_float(course_yarns, profile.max_float) {
-            return Err(KnitoutError::FloatTooLong {
-                machine: profile.name.clone(),
-                course: run.course,
-                carrier: vbed.carrier(f.yarn),
-                yarn: f.yarn.name().to_string(),
-                from_needle: wale_needle(run.first_wale) + f.start as i32,
-                length: f.length,
-                max: profile.max_float,
+        w.comment(" end: carriers out, waste rows, needles dropped".to_string());
+        w.take_out_all()?;
+        let live: Vec<i32> = (0..w.live.len() as i32)
+            .filter(|&n| w.live[n as usize])
+            .collect();
+        w.waste_rows(&live)?;
+        for n in live {
+            w.lines.push(Line::Needle {
+                kind: NeedleOpKind::Drop,
+                direction: None,
+                needle: Needle::front(n),
+                carriers: Vec::new(),
             });
         }
-        w.course = Some(run.course);
-        w.comment(format!(
-            " course {} ({} wales {}..={}, yarn region {})",
-            run.course,
-            run.direction.symbol(),
-            run.first_wale,
-            run.last_wale,
-            run.yarn_region
-        ));
-        for yarn in pass_order(course_yarns, |y| w.active.contains(&vbed.carrier(y))) {
-            let mut own: Vec<(i32, bool)> = (run.first_wale..=run.last_wale)
-                .zip(course_yarns)
-                .map(|(wale, &y)| (wale_needle(wale), y == yarn))
-                .collect();
-            if run.direction == Direction::Left {
-                own.reverse();
-            }
-            let (Some(first), Some(last)) =
-                (own.iter().position(|o| o.1), own.iter().rposition(|o| o.1))
-            else {
-                continue;
-            };
-            w.carrier_pass(vbed.carrier(yarn), run.direction, &own[first..=last])?;
-        }
-        for wale in run.first_wale..=run.last_wale {
-            w.live[wale_needle(wale) as usize] = true;
-        }
+        Ok(())
     }
-    w.comment(" end: carriers out, waste rows, needles dropped".to_string());
-    w.take_out_all()?;
-    let live: Vec<i32> = (0..w.live.len() as i32)
-        .filter(|&n| w.live[n as usize])
-        .collect();
-    w.waste_rows(&live)?;
-    for n in live {
-        w.lines.push(Line::Needle {
-            kind: NeedleOpKind::Drop,
-            direction: None,
-            needle: Needle::front(n),
-            carriers: Vec::new(),
-        });
-    }
-    Ok(KnitoutProgram { lines: w.lines })
 }
 
 /// A yarn that knits fewer than [`MIN_LOOPS_BEFORE_RELEASE`] stitches between coming in and
@@ -153,44 +260,94 @@ pub fn from_map(
 /// piece, for the program's comments.
 fn absorb_unholdable_pieces(map: &KnittingMap, yarns: &mut [Vec<Yarn>]) -> Vec<String> {
     let mut notes = Vec::new();
-    for piece in map
-        .course_order
-        .chunk_by(|a, b| a.yarn_region == b.yarn_region)
-    {
-        let count = |yarns: &[Vec<Yarn>], yarn: Yarn| -> usize {
-            piece
-                .iter()
-                .map(|r| {
-                    yarns[r.course as usize]
-                        .iter()
-                        .filter(|&&y| y == yarn)
-                        .count()
-                })
-                .sum()
-        };
-        for (short, other) in [(Yarn::Soft, Yarn::Firm), (Yarn::Firm, Yarn::Soft)] {
-            let n = count(yarns, short);
-            if n == 0 || n >= MIN_LOOPS_BEFORE_RELEASE as usize || count(yarns, other) == 0 {
-                continue;
+    for piece in runs(map) {
+        for short in [Yarn::Soft, Yarn::Firm] {
+            if count_in_run(piece, yarns, short) < MIN_LOOPS_BEFORE_RELEASE as usize {
+                notes.extend(absorb(piece, yarns, short));
             }
-            for r in piece {
-                for y in &mut yarns[r.course as usize] {
-                    if *y == short {
-                        *y = other;
-                    }
-                }
-            }
-            notes.push(format!(
-                " knitd: yarn region {} from course {}: its {} yarn has {n} stitch(es), too few for the yarn-inserting hook to let go of; the {} yarn knits them",
-                piece[0].yarn_region,
-                piece[0].course,
-                short.name(),
-                other.name()
-            ));
         }
     }
     notes
 }
+
+/// The runs of courses of one yarn region in knitting order (a region that resumes after
+/// another is a new run: its yarns come in again).
+fn runs(map: &KnittingMap) -> impl Iterator<Item = &[CourseRun]> {
+    map.course_order
+        .chunk_by(|a, b| a.yarn_region == b.yarn_region)
+}
+
+/// Stitches of `yarn` in the courses of `run`.
+fn count_in_run(run: &[CourseRun], yarns: &[Vec<Yarn>], yarn: Yarn) -> usize {
+    run.iter()
+        .map(|r| {
+            yarns[r.course as usize]
+                .iter()
+                .filter(|&&y| y == yarn)
+                .count()
+        })
+        .sum()
+}
+
+/// Knits the stitches of yarn `short` in `run` with the run's other yarn; the note for the
+/// program's comments, or `None` when `short` has no stitches there or the other yarn none
+/// (then there is nothing to join it to).
+fn absorb(run: &[CourseRun], yarns: &mut [Vec<Yarn>], short: Yarn) -> Option<String> {
+    let other = match short {
+        Yarn::Firm => Yarn::Soft,
+        Yarn::Soft => Yarn::Firm,
+    };
+    let n = count_in_run(run, yarns, short);
+    if n == 0 || count_in_run(run, yarns, other) == 0 {
+        return None;
+    }
+    for r in run {
+        for y in &mut yarns[r.course as usize] {
+            if *y == short {
+                *y = other;
+            }
+        }
+    }
+    Some(format!(
+        " knitd: yarn region {} from course {}: its {} yarn has {n} stitch(es), too few for the yarn-inserting hook to let go of; the {} yarn knits them",
+        run[0].yarn_region,
+        run[0].course,
+        short.name(),
+        other.name()
+    ))
+}
+
+/// [`absorb`] for the run in which map course `course` is knitted.
+fn absorb_run_yarn(
+    map: &KnittingMap,
+    yarns: &mut [Vec<Yarn>],
+    course: u32,
+    short: Yarn,
+) -> Option<String> {
+    let run = runs(map).find(|run| run.iter().any(|r| r.course == course))?;
+    absorb(run, yarns, short)
+}
+
+/// The needles a pass acts on, in pass order, (first, last): its own stitches and the turn's
+/// tuck before them.
+fn reach(ops: &[(i32, bool)], turn_tuck: Option<i32>) -> (i32, i32) {
+    let mut own = ops.iter().filter(|o| o.1).map(|o| o.0);
+    let first = turn_tuck.or_else(|| own.clone().next()).unwrap_or(0);
+    (first, own.next_back().unwrap_or(first))
+}
+
+/// One yarn's pass of a course: its carrier, the course's needles in pass order from its
+/// first to its last own stitch (`true`: its own stitch), and the turn's tuck when it has the
+/// course's first stitch.
+struct CoursePass {
+    carrier: u8,
+    ops: Vec<(i32, bool)>,
+    turn_tuck: Option<i32>,
+}
+
+/// The weight of a predicted kickback onto another parked carrier against a sweep of a pass
+/// (which a kick removes) when a course's pass order is chosen.
+const UNKICKABLE: usize = 1000;
 
 /// The order of a course's passes: firm first, except that carriers coming in on the
 /// yarn-inserting hook in this course go after the carriers already in, the one with more
@@ -257,11 +414,29 @@ struct Writer<'a> {
     hook_slot: Option<i32>,
     /// The `x-stitch-number` in force.
     stitch: Option<u8>,
+    /// The `x-presser-mode` in force (off until the first `x-presser-mode on`).
+    presser: bool,
     /// Where each carrier is, in half-needles (2n+1 = just right of needle n).
     position: std::collections::BTreeMap<u8, i32>,
+    /// The slot each carrier that has moved is parked at ([`parked_slot`]): what a pass of
+    /// another carrier must not sweep over.
+    parked: std::collections::BTreeMap<u8, i32>,
+    /// The yarn region being written.
+    region: u32,
+    /// Per needle, the yarn region of the course that made its loop.
+    loop_region: Vec<Option<u32>>,
+    /// The profile's longest float.
+    max_float: u32,
+    /// The bed's last needle.
+    max_needle: i32,
     /// The map course being written or, at the end, the last one (for errors); `None` at the
     /// start.
     course: Option<u32>,
+    /// The map course in which the hooked carrier came in (`None`: at the start).
+    hooked_since: Option<u32>,
+    /// Set when the hook had to let go of a yarn too short to hold: its carrier and the map
+    /// course in which it came in.
+    short_piece: Option<(u8, u32)>,
 }
 
 impl Writer<'_> {
@@ -285,7 +460,7 @@ impl Writer<'_> {
             self.lines.push(Line::Header(k.to_string(), val));
         }
         self.comment(format!(
-            " knitd: carrier {} firm yarn, carrier {} soft yarn, carrier {} waste yarn, carrier {} draw thread; wale w on needle f(w+1)",
+            " knitd: carrier {} firm yarn, carrier {} soft yarn, carrier {} waste yarn, carrier {} draw thread; wale w on needle f(w+2)",
             v.firm_carrier, v.soft_carrier, v.waste_carrier, v.draw_carrier
         ));
     }
@@ -308,7 +483,8 @@ impl Writer<'_> {
             self.free_hook("a pass reaches the yarn-inserting hook")?;
         }
         let stitch = self.stitch_of(c);
-        if self.stitch != Some(stitch) {
+        // A miss forms no loop: the stitch number in force does not matter for it.
+        if kind != NeedleOpKind::Miss && self.stitch != Some(stitch) {
             self.stitch = Some(stitch);
             self.lines
                 .push(Line::Extension(format!("x-stitch-number {stitch}")));
@@ -319,12 +495,19 @@ impl Writer<'_> {
             needle: Needle::front(n),
             carriers: vec![c],
         });
-        if self.hooked == Some(c) && kind != NeedleOpKind::Miss {
-            self.hook_slot.get_or_insert(n + 1);
-            if kind == NeedleOpKind::Knit {
-                self.hook_knits += 1;
+        if kind != NeedleOpKind::Miss {
+            if let Some(slot) = self.live.get_mut(n as usize) {
+                *slot = true;
+                self.loop_region[n as usize] = Some(self.region);
+            }
+            if self.hooked == Some(c) {
+                self.hook_slot.get_or_insert(n + 1);
+                if kind == NeedleOpKind::Knit {
+                    self.hook_knits += 1;
+                }
             }
         }
+        self.parked.insert(c, parked_slot(n, d));
         self.position.insert(
             c,
             match d {
@@ -342,6 +525,7 @@ impl Writer<'_> {
         self.yarn(YarnOp::Inhook(c));
         self.active.push(c);
         self.hooked = Some(c);
+        self.hooked_since = self.course;
         self.hook_knits = 0;
         self.hook_slot = None;
         Ok(())
@@ -361,6 +545,7 @@ impl Writer<'_> {
     fn free_hook(&mut self, why: &str) -> Result<(), KnitoutError> {
         if let Some(carrier) = self.hooked {
             if self.hook_knits < MIN_LOOPS_BEFORE_RELEASE {
+                self.short_piece = self.hooked_since.map(|course| (carrier, course));
                 return Err(KnitoutError::YarnPieceTooShort {
                     carrier,
                     knits: self.hook_knits,
@@ -402,6 +587,7 @@ impl Writer<'_> {
         let Some(&lo) = needles.first() else {
             return Ok(());
         };
+        self.set_presser(false);
         let mut d = match self.position.get(&c) {
             Some(&p) if p < 2 * lo => Direction::Right,
             _ => Direction::Left,
@@ -412,6 +598,7 @@ impl Writer<'_> {
                 Direction::Left => needles.iter().rev().copied().collect(),
                 Direction::Right => needles.to_vec(),
             };
+            self.align(c, d, order[0])?;
             for n in order {
                 self.op(NeedleOpKind::Knit, d, n, c)?;
             }
@@ -442,10 +629,26 @@ impl Writer<'_> {
             self.op(NeedleOpKind::Tuck, Direction::Left, n, waste)?;
         }
         let between: Vec<i32> = section.iter().rev().skip(1).step_by(2).copied().collect();
+        if let Some(&first) = between.last() {
+            self.align(waste, Direction::Right, first)?;
+        }
         for &n in between.iter().rev() {
             self.op(NeedleOpKind::Tuck, Direction::Right, n, waste)?;
         }
-        self.rows(waste, section, self.vbed.waste_start_courses, None)?;
+        // The first row leaves out the last needle: the carrier, stopped beyond the tucks at
+        // that needle, cannot come round it (the hook holds the yarn just right of it); the
+        // next row, rightward, knits it.
+        if let Some((_, inner)) = section.split_last() {
+            if let Some(&first) = inner.last() {
+                self.align(waste, Direction::Left, first)?;
+            }
+            for &n in inner.iter().rev() {
+                self.op(NeedleOpKind::Knit, Direction::Left, n, waste)?;
+            }
+            self.release_when_held();
+        }
+        let more_rows = self.vbed.waste_start_courses.saturating_sub(1);
+        self.rows(waste, section, more_rows, None)?;
         self.take_out(waste)?;
         for &(c, first_pass) in garment {
             self.comment(format!(
@@ -460,21 +663,32 @@ impl Writer<'_> {
         self.inhook(draw)?;
         self.rows(draw, section, 1, None)?;
         self.take_out(draw)?;
-        for &n in section {
-            self.live[n as usize] = true;
-        }
         self.comment(" the garment: its first course knits on the draw-thread loops".to_string());
         Ok(())
     }
 
-    /// One carrier's pass over `ops` (needle, own stitch) in pass order, first and last own.
+    /// One carrier's pass over `ops` (needle, own stitch) in pass order, first and last own;
+    /// `turn_tuck`: the held needle a short-row turn tucks on first; `held`: loops wait
+    /// outside the course.
     fn carrier_pass(
         &mut self,
         c: u8,
         d: Direction,
         ops: &[(i32, bool)],
+        turn_tuck: Option<i32>,
+        held: bool,
     ) -> Result<(), KnitoutError> {
-        let start = ops[0].0;
+        // Kicks: a carrier parked where this pass acts is moved out of its way first.
+        let reach = ops.iter().filter(|o| o.1).map(|o| o.0).chain(turn_tuck);
+        if let (Some(a), Some(b)) = (reach.clone().min(), reach.max()) {
+            for p in self.active.clone() {
+                if let Some(&s) = self.parked.get(&p) {
+                    if p != c && (a..=b).contains(&s) {
+                        self.kick(p, s, a, b)?;
+                    }
+                }
+            }
+        }
         if !self.active.contains(&c) {
             self.inhook(c)?;
             if d == Direction::Right {
@@ -483,33 +697,166 @@ impl Writer<'_> {
                 let own: Vec<i32> = ops.iter().filter(|o| o.1).map(|o| o.0).collect();
                 for &n in own.iter().rev().step_by(2) {
                     self.op(NeedleOpKind::Tuck, Direction::Left, n, c)?;
-                    self.live[n as usize] = true;
                 }
             }
-        } else if let Some(&pos) = self.position.get(&c) {
-            // Kickback: the carrier must start on the near side of its first needle.
-            let wrong_side = match d {
-                Direction::Right => pos > 2 * start,
-                Direction::Left => pos < 2 * start,
-            };
-            if wrong_side {
-                self.op(NeedleOpKind::Miss, d.reversed(), start, c)?;
-            }
         }
-        for &(n, own) in ops {
-            if !own {
-                // The carrier passes the other yarn's needles without acting on them.
-                continue;
-            }
-            let kind = if self.live[n as usize] {
-                NeedleOpKind::Knit
-            } else {
-                NeedleOpKind::Tuck
-            };
+        let plan = self.pass_plan(d, ops, turn_tuck);
+        let Some(&(start, _)) = plan.first() else {
+            return Ok(());
+        };
+        self.align(c, d, start)?;
+        // The presser holds the fabric down while loops are held or new loops are made, and
+        // stays off while a yarn is on the inserting hook (the hook and the presser collide).
+        let new_loops = plan.iter().any(|&(n, _)| !self.live[n as usize]);
+        self.set_presser(self.hooked.is_none() && (held || new_loops));
+        for (n, kind) in plan {
             self.op(kind, d, n, c)?;
         }
         self.release_when_held();
         Ok(())
+    }
+
+    /// What a pass does, needle by needle in pass order: the turn's tuck, a knit on every own
+    /// needle holding a loop, and alternate-needle tucks on own needles that never held one
+    /// (an increase, a region starting on empty needles): a new needle next on the bed to one
+    /// this pass tucks new is left for the next course over it, unless leaving it would make
+    /// a float longer than the profile allows.
+    fn pass_plan(
+        &self,
+        d: Direction,
+        ops: &[(i32, bool)],
+        turn_tuck: Option<i32>,
+    ) -> Vec<(i32, NeedleOpKind)> {
+        let step = match d {
+            Direction::Right => 1,
+            Direction::Left => -1,
+        };
+        let own: Vec<i32> = ops.iter().filter(|o| o.1).map(|o| o.0).collect();
+        let mut plan: Vec<(i32, NeedleOpKind)> = turn_tuck
+            .map(|m| (m, NeedleOpKind::Tuck))
+            .into_iter()
+            .collect();
+        for (i, &n) in own.iter().enumerate() {
+            if self.live[n as usize] {
+                plan.push((n, NeedleOpKind::Knit));
+                continue;
+            }
+            let after_new_tuck = plan
+                .last()
+                .is_some_and(|&(p, _)| p == n - step && !self.live[p as usize]);
+            let float_fits = match (plan.last(), own.get(i + 1)) {
+                (Some(&(p, _)), Some(&q)) => (q - p).unsigned_abs() - 1 <= self.max_float,
+                _ => true,
+            };
+            if after_new_tuck && float_fits {
+                continue;
+            }
+            plan.push((n, NeedleOpKind::Tuck));
+        }
+        plan
+    }
+
+    /// Moves carrier `p`, parked at slot `s` inside `a..=b` where another carrier's pass is
+    /// about to act, out of the way: a `miss` pass of its own to the nearer side, never onto
+    /// needle 0, past the bed, at or right of the yarn-inserting hook, or onto another
+    /// carrier's slot.
+    fn kick(&mut self, p: u8, s: i32, a: i32, b: i32) -> Result<(), KnitoutError> {
+        let taken: Vec<i32> = self
+            .parked
+            .iter()
+            .filter(|(&q, _)| q != p)
+            .map(|(_, &t)| t)
+            .collect();
+        let mut right = b.max(s + 1);
+        while taken.contains(&right) {
+            right += 1;
+        }
+        let right_ok = right <= self.max_needle && self.hook_slot.is_none_or(|h| right < h);
+        let mut left = a.min(s - 1);
+        while taken.contains(&left) {
+            left -= 1;
+        }
+        let left_ok = left >= 1;
+        let (n, d) = match (left_ok, right_ok) {
+            (true, true) if s - left <= right - s => (left, Direction::Left),
+            (_, true) => (right, Direction::Right),
+            (true, false) => (left, Direction::Left),
+            // Nowhere to go: the validator counts the sweep.
+            (false, false) => return Ok(()),
+        };
+        self.comment(format!(" kick: carrier {p} moves out of the way to f{n}"));
+        self.op(NeedleOpKind::Miss, d, n, p)
+    }
+
+    /// How many times passes of `passes` (carrier, first and last needle in pass order, all
+    /// going `d`) would act over the slot of another parked carrier.
+    fn predicted_sweeps(
+        &self,
+        d: Direction,
+        passes: impl Iterator<Item = (u8, (i32, i32))>,
+    ) -> usize {
+        let mut parked = self.parked.clone();
+        let mut sweeps = 0;
+        for (c, (first, last)) in passes {
+            // Its kickback first, if it is parked on the wrong side (see `align`).
+            if let Some(&slot) = parked.get(&c) {
+                let kickback = match d {
+                    Direction::Right if slot >= first => Some(first.min(slot - 1)),
+                    Direction::Left if slot <= first => Some(first.max(slot + 1)),
+                    _ => None,
+                };
+                if let Some(at) = kickback {
+                    // A kickback onto another carrier cannot be kicked away (it is at the edge
+                    // of the work): far worse than a sweep a kick removes.
+                    sweeps +=
+                        UNKICKABLE * parked.iter().filter(|&(&p, &s)| p != c && s == at).count();
+                    parked.insert(c, parked_slot(at, d.reversed()));
+                }
+            }
+            let (a, b) = (first.min(last), first.max(last));
+            sweeps += parked
+                .iter()
+                .filter(|&(&p, &s)| p != c && (a..=b).contains(&s))
+                .count();
+            parked.insert(c, parked_slot(last, d));
+        }
+        sweeps
+    }
+
+    /// Kickback: before a pass of carrier `c` going `d` from needle `start`, a carrier parked
+    /// on the far side of `start` (or on it) comes round with a miss the other way, which
+    /// leaves it parked beyond `start`.
+    fn align(&mut self, c: u8, d: Direction, start: i32) -> Result<(), KnitoutError> {
+        let Some(&slot) = self.parked.get(&c) else {
+            return Ok(());
+        };
+        let (mut at, step) = match d {
+            Direction::Right if slot >= start => (start.min(slot - 1), -1),
+            Direction::Left if slot <= start => (start.max(slot + 1), 1),
+            _ => return Ok(()),
+        };
+        // Not onto another parked carrier (that would sweep it): one needle further.
+        let taken: Vec<i32> = self
+            .parked
+            .iter()
+            .filter(|&(&q, _)| q != c)
+            .map(|(_, &t)| t)
+            .collect();
+        while taken.contains(&at) && at + step >= 1 && at + step <= self.max_needle {
+            at += step;
+        }
+        self.op(NeedleOpKind::Miss, d.reversed(), at, c)
+    }
+
+    /// `x-presser-mode on|off` when it changes.
+    fn set_presser(&mut self, on: bool) {
+        if self.presser != on {
+            self.presser = on;
+            self.lines.push(Line::Extension(format!(
+                "x-presser-mode {}",
+                if on { "on" } else { "off" }
+            )));
+        }
     }
 
     /// Rows of waste yarn over every live needle, so the last course stays secure once the
@@ -537,6 +884,7 @@ impl Writer<'_> {
         self.yarn(YarnOp::Outhook(c));
         self.active.retain(|&a| a != c);
         self.position.remove(&c);
+        self.parked.remove(&c);
         Ok(())
     }
 
@@ -610,12 +958,119 @@ mod tests {
             .collect()
     }
 
+    /// The passes after the start that knit or tuck (not kicks or kickbacks).
+    fn firm_and_soft_passes(prog: &KnitoutProgram) -> Vec<CarriagePass> {
+        garment_passes(prog)
+            .into_iter()
+            .filter(|p| p.ops.iter().any(|o| o.0 != NeedleOpKind::Miss))
+            .collect()
+    }
+
+    /// The firm carrier's passes after the start that knit or tuck (not kicks or kickbacks).
+    fn firm_passes(prog: &KnitoutProgram) -> Vec<CarriagePass> {
+        let firm = svr().1.firm_carrier;
+        garment_passes(prog)
+            .into_iter()
+            .filter(|p| p.carriers == [firm] && p.ops.iter().any(|o| o.0 != NeedleOpKind::Miss))
+            .collect()
+    }
+
+    /// The needles a pass tucks on.
+    fn tucks(p: &CarriagePass) -> Vec<i32> {
+        p.ops
+            .iter()
+            .filter(|o| o.0 == NeedleOpKind::Tuck)
+            .map(|o| o.1.number)
+            .collect()
+    }
+
+    #[test]
+    fn short_row_turns_tuck_on_the_held_neighbour_with_the_presser_on() {
+        // Wedge of 14 wales, depth 4: courses 1–7 each start next to a needle holding a loop
+        // that they do not knit (wale w on needle w + 2); courses 0, 8 and 9 are full width.
+        let prog = program(&synthetic::short_row_wedge(14, 4));
+        let passes = firm_passes(&prog);
+        assert_eq!(passes.len(), 10);
+        let turn_tucks: Vec<Vec<i32>> = passes.iter().map(tucks).collect();
+        assert_eq!(
+            turn_tucks,
+            [
+                vec![],
+                vec![15],
+                vec![3],
+                vec![13],
+                vec![5],
+                vec![13],
+                vec![3],
+                vec![15],
+                vec![],
+                vec![]
+            ]
+        );
+        // Each turn's tuck opens its pass.
+        for p in &passes[1..8] {
+            assert_eq!(p.ops[0].0, NeedleOpKind::Tuck);
+        }
+        let presser: Vec<bool> = passes.iter().map(|p| p.presser).collect();
+        let mut want = vec![true; 10];
+        (want[0], want[8], want[9]) = (false, false, false);
+        assert_eq!(presser, want);
+        // Off by option.
+        let (p, mut v) = svr();
+        v.tuck_at_turns = false;
+        let plain = from_map(&synthetic::short_row_wedge(14, 4), &p, &v).unwrap();
+        assert!(firm_passes(&plain).iter().all(|p| tucks(p).is_empty()));
+    }
+
+    #[test]
+    fn new_needles_get_alternate_tucks_with_the_presser_on() {
+        // Course 1 widens the 4-wale start (needles 5..=8) to needles 2..=11.
+        let runs = [
+            (Direction::Right, 3, 6, 0),
+            (Direction::Left, 0, 9, 0),
+            (Direction::Right, 0, 9, 0),
+        ];
+        let prog = program(&synthetic::from_runs(10, &runs, |_, _| Yarn::Firm));
+        let report = validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+        assert!(report.warnings.is_empty(), "{:?}", report.warnings);
+        let passes = firm_passes(&prog);
+        // Every other new needle in pass order; the ones left get theirs in the next course.
+        assert_eq!(tucks(&passes[1]), vec![11, 9, 4, 2]);
+        assert_eq!(tucks(&passes[2]), vec![3, 10]);
+        assert!(passes[1].presser && passes[2].presser);
+        assert!(!passes[0].presser);
+    }
+
+    #[test]
+    fn parked_carriers_are_kicked_out_of_the_way() {
+        let mut kicks = 0;
+        for map in [
+            synthetic::rectangle(12, 6, synthetic::birdseye),
+            synthetic::rectangle(12, 5, synthetic::stripes3),
+            synthetic::with_yarns(synthetic::short_row_wedge(16, 5), synthetic::birdseye),
+            synthetic::two_regions(12, 4),
+        ] {
+            let prog = program(&map);
+            let report = validate(&prog, 11).unwrap_or_else(|e| panic!("{e}\n{}", prog.to_text()));
+            assert_eq!(
+                (report.parked_sweeps, report.misaligned_passes),
+                (0, 0),
+                "{}",
+                prog.to_text()
+            );
+            kicks += prog.to_text().matches("; kick: carrier").count();
+        }
+        // Choosing the order of each course's passes avoids most sweeps; kicks do the rest.
+        assert!(kicks > 0);
+    }
+
     #[test]
     fn each_course_is_one_pass_per_carrier_over_its_own_needles() {
         let map = synthetic::rectangle(8, 2, synthetic::birdseye);
         let prog = program(&map);
-        // Course 0 (+): firm, then soft.
-        let course0: Vec<_> = garment_passes(&prog)[..2].to_vec();
+        // Course 0 (+): a pass of each carrier.
+        let mut course0: Vec<_> = firm_and_soft_passes(&prog)[..2].to_vec();
+        course0.sort_by_key(|p| p.carriers.clone());
         assert_eq!(course0[0].carriers, vec![3]);
         assert_eq!(course0[0].direction, Direction::Right);
         let knit_needles = |p: &CarriagePass| -> Vec<i32> {
@@ -625,13 +1080,13 @@ mod tests {
                 .map(|o| o.1.number)
                 .collect()
         };
-        assert_eq!(knit_needles(&course0[0]), vec![1, 3, 5, 7]);
+        assert_eq!(knit_needles(&course0[0]), vec![2, 4, 6, 8]);
         assert_eq!(course0[1].carriers, vec![4]);
-        assert_eq!(knit_needles(&course0[1]), vec![2, 4, 6, 8]);
+        assert_eq!(knit_needles(&course0[1]), vec![3, 5, 7, 9]);
         assert!(course0[1]
             .ops
             .iter()
-            .all(|o| o.1.number >= 2 && o.1.number <= 8));
+            .all(|o| o.1.number >= 3 && o.1.number <= 9));
     }
 
     #[test]
@@ -677,11 +1132,20 @@ mod tests {
                 Step::Yarn(_) => None,
             })
             .collect();
-        let waste: Vec<&CarriagePass> = passes.iter().take_while(|p| p.carriers == [w]).collect();
+        // (Kickbacks, passes of misses only, left out.)
+        let waste: Vec<&CarriagePass> = passes
+            .iter()
+            .take_while(|p| p.carriers == [w])
+            .filter(|p| p.ops.iter().any(|o| o.0 != NeedleOpKind::Miss))
+            .collect();
         assert!(waste[..2]
             .iter()
             .all(|p| p.ops.iter().all(|o| o.0 == NeedleOpKind::Tuck)));
-        assert_eq!(waste.len() as u32, 2 + v.waste_start_courses);
+        let rows = waste[2..]
+            .iter()
+            .filter(|p| p.ops.iter().any(|o| o.0 == NeedleOpKind::Knit))
+            .count();
+        assert_eq!(rows as u32, v.waste_start_courses);
         // The garment's first course knits every needle of the section: the draw-thread loops.
         let first = &garment_passes(&prog)[0];
         assert!(first.ops.iter().all(|o| o.0 == NeedleOpKind::Knit));
@@ -805,7 +1269,7 @@ mod tests {
         // Both stitches of the spire are knitted by the firm carrier.
         let spire: Vec<u8> = garment_passes(&prog)
             .iter()
-            .filter(|p| p.ops.iter().any(|o| o.1.number == 8))
+            .filter(|p| p.ops.iter().any(|o| o.1.number == 9))
             .flat_map(|p| p.carriers.clone())
             .filter(|&c| c != v.waste_carrier)
             .collect();
