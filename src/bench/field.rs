@@ -67,7 +67,8 @@ fn saddle(edge: f64) -> TriMesh {
 /// One benchmark case: a garment, a source and the issue's time limit for its size.
 struct Case {
     name: &'static str,
-    mesh: TriMesh,
+    /// Built only when the case runs (`--only` leaves the 283k-triangle meshes unbuilt).
+    mesh: Box<dyn Fn() -> miette::Result<TriMesh>>,
     source: FieldSource,
     /// Issue 10: a 20k-triangle garment's field in under 0.2 s, a 280k-triangle one's in 2 s.
     limit_s: f64,
@@ -76,46 +77,50 @@ struct Case {
 /// Runs the field benchmark and prints its figures: knitd's time beside the issue's limit and
 /// beside the outside exact reference (gdist) on the same mesh, and knitd's error against it.
 pub fn run(args: Args) -> miette::Result<()> {
-    let hemisphere = |radius_mm: f64, edge_mm: f64| Hemisphere { radius_mm, edge_mm }.build();
+    let hemisphere = |radius_mm: f64, edge_mm: f64| -> Box<dyn Fn() -> miette::Result<TriMesh>> {
+        Box::new(move || Ok(Hemisphere { radius_mm, edge_mm }.build()?))
+    };
     let rim = || FieldSource::Point(Vector3::new(300.0, 0.0, 0.0));
     let cases = vec![
         Case {
             name: "hemisphere-20k-point",
-            mesh: hemisphere(300.0, 7.5)?,
+            mesh: hemisphere(300.0, 7.5),
             source: rim(),
             limit_s: 0.2,
         },
         Case {
             name: "hemisphere-20k-boundary",
-            mesh: hemisphere(300.0, 7.5)?,
+            mesh: hemisphere(300.0, 7.5),
             source: FieldSource::Boundary,
             limit_s: 0.2,
         },
         Case {
             name: "triple-peak-20k-corner",
-            mesh: TriplePeak {
-                edge_mm: 2.0,
-                ..TriplePeak::default()
-            }
-            .build()?,
+            mesh: Box::new(|| {
+                Ok(TriplePeak {
+                    edge_mm: 2.0,
+                    ..TriplePeak::default()
+                }
+                .build()?)
+            }),
             source: FieldSource::Point(Vector3::new(-100.0, -100.0, 0.0)),
             limit_s: 0.2,
         },
         Case {
             name: "saddle-20k-point",
-            mesh: saddle(2.0),
+            mesh: Box::new(|| Ok(saddle(2.0))),
             source: FieldSource::Point(Vector3::new(0.0, 37.0, 0.0)),
             limit_s: 0.2,
         },
         Case {
             name: "hemisphere-283k-point",
-            mesh: hemisphere(300.0, 2.0)?,
+            mesh: hemisphere(300.0, 2.0),
             source: rim(),
             limit_s: 2.0,
         },
         Case {
             name: "hemisphere-283k-boundary",
-            mesh: hemisphere(300.0, 2.0)?,
+            mesh: hemisphere(300.0, 2.0),
             source: FieldSource::Boundary,
             limit_s: 2.0,
         },
@@ -146,6 +151,7 @@ pub fn run(args: Args) -> miette::Result<()> {
             source,
             limit_s,
         } = case;
+        let mesh = mesh()?;
         let mut best: Option<(f64, Option<f64>)> = None;
         let mut field = None;
         for _ in 0..args.repeat.max(1) {

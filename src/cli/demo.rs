@@ -129,12 +129,20 @@ pub fn run(args: Args) -> miette::Result<()> {
         if args.console && outcome.is_ok() {
             // Listen before saying so: a Ctrl-C right after the line must stop the demo
             // cleanly, not kill it with the default action.
-            let stop = super::signals::StopSignals::listen()?;
-            println!(
-                "knitd keeps running for the console at http://{}/ — press Ctrl-C to stop",
-                svc.addr
-            );
-            stop.wait().await;
+            match super::signals::StopSignals::listen() {
+                Ok(stop) => {
+                    println!(
+                        "knitd keeps running for the console at http://{}/ — press Ctrl-C to stop",
+                        svc.addr
+                    );
+                    stop.wait().await;
+                }
+                // The service still stops in order, and the reason is the demo's outcome.
+                Err(e) => {
+                    svc.stop().await;
+                    return Err(e);
+                }
+            }
         }
         svc.stop().await;
         outcome

@@ -32,11 +32,7 @@ enum Kind {
 /// The rows of the `## Layers` table of ARCHITECTURE.md: `| rank | `module`, … | pure/edge | …`.
 fn layer_table() -> Vec<Layer> {
     let text = read(&repo_root().join("ARCHITECTURE.md"));
-    let section = text
-        .split("\n## Layers")
-        .nth(1)
-        .expect("ARCHITECTURE.md has a '## Layers' section");
-    let section = section.split("\n## ").next().unwrap_or(section);
+    let section = section(&text, "Layers", "ARCHITECTURE.md");
     let mut layers = Vec::new();
     for line in section.lines() {
         let cells: Vec<&str> = line.split('|').map(str::trim).collect();
@@ -70,6 +66,15 @@ fn backticked(text: &str) -> Vec<String> {
         .step_by(2)
         .map(str::to_string)
         .collect()
+}
+
+/// The text under `## {heading}` of a Markdown `document`, up to the next `## ` heading.
+fn section<'a>(text: &'a str, heading: &str, document: &str) -> &'a str {
+    let rest = text
+        .split(&format!("\n## {heading}"))
+        .nth(1)
+        .unwrap_or_else(|| panic!("{document} has a '## {heading}' section"));
+    rest.split("\n## ").next().unwrap_or(rest)
 }
 
 fn read(path: &Path) -> String {
@@ -439,11 +444,7 @@ fn is_type_name(word: &str) -> bool {
 /// The ```toml block under "## Design bundles" of the README.
 fn readme_design_block() -> String {
     let readme = read(&repo_root().join("README.md"));
-    let section = readme
-        .split("\n## Design bundles")
-        .nth(1)
-        .expect("README has a '## Design bundles' section");
-    let block = section
+    let block = section(&readme, "Design bundles", "README.md")
         .split("```toml\n")
         .nth(1)
         .and_then(|b| b.split("\n```").next())
@@ -539,12 +540,7 @@ fn service_config_options() -> BTreeSet<String> {
 /// The option names of the table in docs/daemon.md's "## Configuration" section.
 fn documented_service_options() -> BTreeSet<String> {
     let text = read(&repo_root().join("docs/daemon.md"));
-    let section = text
-        .split("\n## Configuration")
-        .nth(1)
-        .expect("docs/daemon.md has a '## Configuration' section");
-    let section = section.split("\n## ").next().unwrap_or(section);
-    section
+    section(&text, "Configuration", "docs/daemon.md")
         .lines()
         .filter_map(|l| l.strip_prefix("| `"))
         .filter_map(|l| l.split('`').next())
